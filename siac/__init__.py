@@ -1,0 +1,6 @@
+"""A reference implementation of Stochastic Integrated Actor-Critic (SIAC)."""
+
+from siac.algos.siac import DEFAULT_PRESET, PRESETS, SIAC, SIACConfig, preset
+
+__all__ = ["SIAC", "SIACConfig", "preset", "PRESETS", "DEFAULT_PRESET"]
+__version__ = "0.1.0"

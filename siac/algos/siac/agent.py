@@ -1,0 +1,562 @@
+"""SIAC wired together: environment loop, replay buffer, learner, evaluation, logging and checkpoints.
+
+Algorithm 1 runs as rounds: T exploration steps (Part I, lines 8-25) then K updates (Part II, lines
+27-35). The loop's position (warm-up, exploring, updating; the step or update index inside the round) is
+part of the saved state, so a checkpoint can be taken anywhere — at a round boundary on schedule, or
+mid-round on Ctrl-C — and a resumed run carries on from exactly that point. The only thing that cannot be
+restored is the simulator's internal state: a resumed run starts a fresh episode there (the transition
+before the cut was stored as non-terminal, so it bootstraps).
+
+Usage::
+
+    agent = SIAC("LunarLanderContinuous-v3", preset("l5-no-mixed"), seed=100, run_dir="runs/ll")
+    agent.learn(300_000)
+    action = agent.predict(obs, deterministic=True)
+    agent.save("agent.pt"); agent = SIAC.load("agent.pt")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from siac.core.buffer import ReplayBuffer
+from siac.core.checkpoint import load_checkpoint, save_checkpoint
+from siac.core.distributions import tanh_gaussian_sample
+from siac.core.envs import TaskSpec, check_spaces, make_env, resolve_task
+from siac.core.errors import CheckpointError, ConfigError, NonFiniteLossError
+from siac.core.evaluation import EvalResult, Evaluator
+from siac.core.loop import ActionScaler, EnvRunner
+from siac.core.nn import count_parameters
+from siac.core.progress import ProgressBar, TensorBoardLog
+from siac.core.rundir import RunDirectory, sample_complexity
+
+from .config import SIACConfig
+from .learner import SIACLearner, UpdateHyper
+from .networks import IntegratedNetwork
+from .schedule import growth_schedule
+
+ALGO = "siac"
+PROGRESS_FIELDS = [
+    "env_steps", "updates", "rounds", "critic_loss", "actor_objective", "reliability", "loss_average",
+    "alpha", "entropy", "q_mean", "batch_size", "iterations", "rho", "round_reward", "exploration_reward",
+    "best_exploration_reward", "train_episode_return", "steps_per_s", "updates_per_s", "wall_time_s",
+]
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Raised by :meth:`SIAC.learn` after Ctrl-C, once the checkpoint is written."""
+
+    def __init__(self, checkpoint: Path | None):
+        super().__init__(f"interrupted; checkpoint saved to {checkpoint}" if checkpoint else "interrupted")
+        self.checkpoint = checkpoint
+
+
+@dataclass
+class LoopState:
+    """Where the training loop stands. Plain numbers, saved with every checkpoint."""
+
+    env_steps: int = 0  # environment samplings: warm-up included, evaluation excluded
+    updates: int = 0
+    rounds: int = 0
+    phase: str = "warmup"  # warmup -> (explore -> update)*
+    warmup_reward_sum: float = 0.0
+    round_step: int = 0
+    round_length: int = 0  # T, or fewer in a last round cut by the step budget
+    round_reward_sum: float = 0.0
+    round_update: int = 0
+    iterations: int = 0  # K of this round
+    batch_size: int = 0  # N of this round
+    rho: float = 1.0
+    exploration_reward: float = 0.0  # R, Algorithm 1 line 18
+    best_exploration_reward: float = 0.0  # R*
+    next_eval_at: int = 0
+    last_eval_at: int = -1
+    last_checkpoint_at: int = 0
+    low_reliability_rounds: int = 0
+    wall_time_s: float = 0.0
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or None if out.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _task_from(env: str | TaskSpec | gym.Env, target_return: float | None) -> TaskSpec:
+    if isinstance(env, TaskSpec):
+        return env if target_return is None else dataclasses.replace(env, target_return=target_return)
+    if isinstance(env, str):
+        return resolve_task(env, target=target_return)
+    if isinstance(env, gym.Env):
+        if env.spec is None:
+            raise ConfigError("an environment instance without a spec cannot be re-created for evaluation; "
+                              "pass its registered id instead")
+        return TaskSpec(name=env.spec.id, gym_id=env.spec.id, make_kwargs=dict(env.spec.kwargs),
+                        target_return=target_return)
+    raise ConfigError(f"env must be an id, a TaskSpec or a gymnasium.Env, got {type(env).__name__}")
+
+
+class SIAC:
+    """A SIAC agent on one Box-action environment."""
+
+    def __init__(
+        self,
+        env: str | TaskSpec | gym.Env,
+        config: SIACConfig | None = None,
+        *,
+        seed: int = 0,
+        device: str = "cpu",
+        target_return: float | None = None,
+        eval_every: int = 10_000,
+        eval_episodes: int | None = None,
+        run_dir: str | Path | None = None,
+        checkpoint_every: int = 10_000,
+        progress: bool = True,
+        tensorboard: bool = False,
+    ):
+        self.config = (config or SIACConfig()).validate()
+        if eval_every < 1 or checkpoint_every < 1:
+            raise ConfigError("eval_every and checkpoint_every must be >= 1")
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise ConfigError("--device cuda was asked for, but no CUDA GPU is available")
+        self.task = _task_from(env, target_return)
+        self.seed = int(seed)
+        self.device = torch.device(device)
+        self.eval_every, self.checkpoint_every = int(eval_every), int(checkpoint_every)
+        self.eval_episodes = int(eval_episodes or self.task.eval_episodes)
+        self.progress_enabled, self.tensorboard = progress, tensorboard
+
+        self.env = env if isinstance(env, gym.Env) else make_env(self.task)
+        self.obs_dim, self.act_dim = check_spaces(self.env)
+        self.scaler = ActionScaler(self.env.action_space)
+
+        streams = np.random.SeedSequence(self.seed).spawn(5)
+        init_seed, act_seed, update_seed, warmup_seed, env_seed = (
+            int(s.generate_state(1)[0]) for s in streams)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(init_seed)
+            net = self._build_network().to(self.device)
+        cfg = self.config
+        self.learner = SIACLearner(
+            net, lr=cfg.lr, shared_lr_scale=cfg.shared_lr_scale, initial_alpha=cfg.initial_alpha,
+            hp=UpdateHyper(gamma=cfg.gamma, tau=cfg.tau, polyak=cfg.polyak,
+                           target_entropy=cfg.resolved_target_entropy(self.act_dim),
+                           actor_q_source=cfg.actor_q_source),
+        )
+        # phi* of Algorithm 1: the parameters that produced the best exploration reward so far.
+        self.best_params = {k: v.clone() for k, v in net.state_dict().items()}
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, self.act_dim, self.device)
+        self.runner = EnvRunner(self.env, env_seed % 2**31, self.scaler)
+        # Explicit random streams: acting noise, update noise and sampling, warm-up actions.
+        self.act_generator = torch.Generator(device=self.device).manual_seed(act_seed)
+        self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
+        self.warmup_rng = np.random.default_rng(warmup_seed)
+        self.eval_seed = int(np.random.SeedSequence([self.seed, 7919]).generate_state(1)[0]) % 2**31
+        self.loop = LoopState(next_eval_at=self.eval_every)
+        self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
+        self._evaluator: Evaluator | None = None
+        self._interrupt = threading.Event()
+        self.last_eval: EvalResult | None = None
+        self.evaluations: list[dict[str, float]] = []
+        self.last_terms: dict[str, float] = {}
+
+    # -- construction helpers ----------------------------------------------------------------------
+    def _build_network(self) -> IntegratedNetwork:
+        cfg = self.config
+        return IntegratedNetwork(
+            self.obs_dim, self.act_dim, width=cfg.width, internal_layers=cfg.internal_layers,
+            internal=cfg.internal, activation=cfg.activation, combine=cfg.combine, layout=cfg.layout,
+            init=cfg.init, log_std_min=cfg.log_std_min, log_std_max=cfg.log_std_max,
+        )
+
+    @property
+    def net(self) -> IntegratedNetwork:
+        return self.learner.net
+
+    @property
+    def trainable_params(self) -> int:
+        return count_parameters(self.net)
+
+    def run_config(self, total_steps: int | None = None) -> dict[str, Any]:
+        """What config.yaml holds: everything needed to rerun this training."""
+        return {
+            "algo": ALGO, "env_id": self.task.name, "gym_id": self.task.gym_id,
+            "make_kwargs": dict(self.task.make_kwargs), "seed": self.seed, "device": str(self.device),
+            "target_return": self.task.target_return, "eval_every": self.eval_every,
+            "eval_episodes": self.eval_episodes, "checkpoint_every": self.checkpoint_every,
+            "total_steps": total_steps, "siac": self.config.to_dict(),
+        }
+
+    # -- acting ------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def _policy_action(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """Actions in the policy's [-1, 1] range for a batch of observations."""
+        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+        mean, log_std = self.net.policy(obs_t)
+        if deterministic:
+            return torch.tanh(mean).cpu().numpy()
+        noise = torch.randn(mean.shape, generator=self.act_generator, device=self.device)
+        action, _ = tanh_gaussian_sample(mean, log_std, noise)
+        return action.cpu().numpy()
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Action(s) in the environment's units for one observation (obs_dim,) or a batch (n, obs_dim)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        single = obs.ndim == 1
+        if obs.shape[-1] != self.obs_dim:
+            raise ValueError(f"observation has {obs.shape[-1]} features, the agent expects {self.obs_dim}")
+        action = self._policy_action(obs[None] if single else obs, deterministic)
+        env_action = self.scaler.to_env(action)
+        return env_action[0] if single else env_action
+
+    def evaluate(self, n_episodes: int | None = None) -> EvalResult:
+        """The evaluation protocol: n episodes with deterministic actions on separate env instances."""
+        if n_episodes is not None and n_episodes != self.eval_episodes:
+            with Evaluator(self.task, n_episodes, self.eval_seed) as evaluator:
+                return evaluator.evaluate(lambda o: self.predict(o, deterministic=True))
+        if self._evaluator is None:
+            self._evaluator = Evaluator(self.task, self.eval_episodes, self.eval_seed)
+        return self._evaluator.evaluate(lambda o: self.predict(o, deterministic=True))
+
+    # -- training ----------------------------------------------------------------------------------
+    def learn(self, total_steps: int) -> SIAC:
+        """Train until ``total_steps`` environment samplings (warm-up included) have been taken.
+
+        With a run directory, an existing checkpoint of the same run is resumed first.
+        """
+        if total_steps < 1:
+            raise ConfigError(f"total_steps must be >= 1, got {total_steps}")
+        if self.run_dir is not None:
+            resumable = self.run_dir.prepare(self.run_config(total_steps))
+            if resumable and self.loop.env_steps == 0:
+                self._restore(load_checkpoint(self.run_dir.checkpoint_path, algo=ALGO), buffer=True)
+            self._evaluations_log = self.run_dir.evaluations()
+            self._progress_log = self.run_dir.progress(PROGRESS_FIELDS)
+            # Rows logged after the checkpoint belong to work that is about to be redone.
+            self._evaluations_log.truncate_after(self.loop.env_steps)
+            self._progress_log.truncate_after(self.loop.env_steps)
+            self.evaluations = [{k: float(v) for k, v in r.items()} for r in self._evaluations_log.rows()]
+        tb = TensorBoardLog(str(self.run_dir.path / "tensorboard")
+                            if self.tensorboard and self.run_dir else None)
+        bar = ProgressBar(total_steps, self.loop.env_steps, self.progress_enabled, desc=self.task.name)
+        self._bar, self._tb = bar, tb
+        previous_handler = self._install_interrupt_handler()
+        started = time.perf_counter()
+        wall_at_start = self.loop.wall_time_s
+        self._round_clock = (time.perf_counter(), self.loop.env_steps, self.loop.updates)
+        try:
+            while self.loop.env_steps < total_steps or self.loop.phase == "update":
+                self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
+                if self.loop.phase == "warmup":
+                    self._warmup(total_steps)
+                elif self.loop.phase == "explore":
+                    self._explore(total_steps)
+                else:
+                    self._update_phase()
+            self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
+            if self.loop.last_eval_at != self.loop.env_steps:
+                self._evaluate_and_log()
+            self._checkpoint()
+            self._finish()
+        except _Interrupted:
+            self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
+            path = self._checkpoint()
+            self._finish()
+            raise TrainingInterrupted(path) from None
+        finally:
+            self._restore_interrupt_handler(previous_handler)
+            bar.close()
+            tb.close()
+        return self
+
+    def _check_interrupt(self) -> None:
+        if self._interrupt.is_set():
+            self._interrupt.clear()
+            raise _Interrupted
+
+    def _install_interrupt_handler(self):
+        if threading.current_thread() is not threading.main_thread():
+            return None
+
+        def handler(signum, frame):
+            if self._interrupt.is_set():  # a second Ctrl-C: stop at once
+                raise KeyboardInterrupt
+            self._interrupt.set()
+
+        return signal.signal(signal.SIGINT, handler)
+
+    @staticmethod
+    def _restore_interrupt_handler(previous) -> None:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+    def _store(self, transition) -> None:
+        self.buffer.add(transition.obs, transition.action, transition.reward * self.config.reward_scale,
+                        transition.next_obs, transition.terminated)
+        self.loop.env_steps += 1
+
+    def _warmup(self, total_steps: int) -> None:
+        """Appendix A / Algorithm 1 line 4: uniform random actions fill the buffer and initialise R, R*."""
+        cfg, loop = self.config, self.loop
+        while loop.env_steps < min(cfg.warmup_steps, total_steps):
+            action = self.warmup_rng.uniform(-1.0, 1.0, size=self.act_dim).astype(np.float32)
+            transition = self.runner.step(action)
+            self._store(transition)
+            loop.warmup_reward_sum += transition.reward
+            self._bar.advance(1)
+            self._check_interrupt()
+        if loop.env_steps >= cfg.warmup_steps:
+            loop.exploration_reward = loop.best_exploration_reward = loop.warmup_reward_sum / cfg.warmup_steps
+            loop.phase = "explore"
+
+    def _explore(self, total_steps: int) -> None:
+        """Part I (lines 8-13): T steps of the stochastic policy, then R, R* and phi* (lines 18-25)."""
+        cfg, loop = self.config, self.loop
+        if loop.round_step == 0:
+            loop.round_length = min(cfg.round_steps, total_steps - loop.env_steps)
+            loop.round_reward_sum = 0.0
+            if cfg.reset_each_round:
+                self.runner.reset()
+        while loop.round_step < loop.round_length:
+            action = self._policy_action(self.runner.current_obs()[None], deterministic=False)[0]
+            if not np.all(np.isfinite(action)):
+                raise NonFiniteLossError(f"the policy produced a non-finite action at env step {loop.env_steps}")
+            transition = self.runner.step(action)
+            self._store(transition)
+            loop.round_reward_sum += transition.reward
+            loop.round_step += 1
+            self._bar.advance(1)
+            self._check_interrupt()
+        # Line 18: R <- kappa * (mean per-step reward of this round) + (1 - kappa) * R.
+        round_mean = loop.round_reward_sum / max(loop.round_length, 1)
+        loop.exploration_reward = cfg.kappa * round_mean + (1.0 - cfg.kappa) * loop.exploration_reward
+        if loop.exploration_reward >= loop.best_exploration_reward:
+            # Lines 23-25 (else-branch): R* <- R, phi* <- phi, the parameters that produced this round.
+            loop.best_exploration_reward = loop.exploration_reward
+            self.best_params = {k: v.clone() for k, v in self.net.state_dict().items()}
+        # Line 27: rho, K and N from the buffer fill, once per round.
+        loop.rho, loop.iterations, loop.batch_size = growth_schedule(
+            len(self.buffer), self.buffer.capacity, cfg.iterations, cfg.batch_size, cfg.batch_growth)
+        loop.round_update = 0
+        loop.phase = "update"
+        self._round_sums: dict[str, torch.Tensor] = {}
+
+    def _update_phase(self) -> None:
+        """Part II (lines 28-35): K updates on minibatches of N."""
+        loop = self.loop
+        sums = getattr(self, "_round_sums", None)
+        if sums is None:
+            sums = self._round_sums = {}
+        n, a = loop.batch_size, self.act_dim
+        while loop.round_update < loop.iterations:
+            batch = self.buffer.sample(n, self.update_generator)
+            noise = torch.randn((2, n, a), generator=self.update_generator, device=self.device)
+            terms = self.learner.update(batch, noise[0], noise[1])
+            for key in ("critic", "actor", "reliability", "loss_average", "q"):
+                value = terms[key].detach().mean()
+                sums[key] = sums[key] + value if key in sums else value
+            sums["entropy"] = sums.get("entropy", 0.0) - terms["log_prob"].mean()
+            loop.round_update += 1
+            loop.updates += 1
+            self._check_interrupt()
+        self._end_round()
+
+    def _end_round(self) -> None:
+        loop, cfg = self.loop, self.config
+        count = max(loop.round_update, 1)
+        means = {k: float(v) / count for k, v in self._round_sums.items()} if loop.round_update else {}
+        self._round_sums = {}
+        loop.rounds += 1
+        loop.phase, loop.round_step, loop.round_update = "explore", 0, 0
+        if any(not math.isfinite(v) for v in means.values()):
+            raise NonFiniteLossError(
+                f"a loss became non-finite in round {loop.rounds} (env step {loop.env_steps}, update "
+                f"{loop.updates}): round means {means}; lambda={self.learner.reliability:.3g}, "
+                f"alpha={self.learner.alpha:.3g}. The last good checkpoint is kept."
+            )
+        reliability = self.learner.reliability
+        loop.low_reliability_rounds = loop.low_reliability_rounds + 1 if reliability < cfg.lambda_warn_threshold else 0
+        if loop.low_reliability_rounds == cfg.lambda_warn_rounds:
+            self._bar.write(
+                f"warning: the critic reliability lambda has stayed below {cfg.lambda_warn_threshold} for "
+                f"{cfg.lambda_warn_rounds} rounds (L-bar = {float(self.learner.state.loss_average):.3g}), so the "
+                "actor is barely being trained. The smooth-L1 critic loss scales with the rewards: try a "
+                "smaller --reward-scale (see docs/usage.md, 'When lambda stays near 0')."
+            )
+        now = time.perf_counter()
+        t0, steps0, updates0 = self._round_clock
+        elapsed = max(now - t0, 1e-9)
+        self._round_clock = (now, loop.env_steps, loop.updates)
+        recent = list(self.runner.recent_returns)[-10:]
+        self.last_terms = means
+        row = {
+            "env_steps": loop.env_steps, "updates": loop.updates, "rounds": loop.rounds,
+            "critic_loss": means.get("critic"), "actor_objective": means.get("actor"),
+            "reliability": reliability, "loss_average": float(self.learner.state.loss_average),
+            "alpha": self.learner.alpha, "entropy": means.get("entropy"), "q_mean": means.get("q"),
+            "batch_size": loop.batch_size, "iterations": loop.iterations, "rho": loop.rho,
+            "round_reward": loop.round_reward_sum / max(loop.round_length, 1),
+            "exploration_reward": loop.exploration_reward,
+            "best_exploration_reward": loop.best_exploration_reward,
+            "train_episode_return": float(np.mean(recent)) if recent else None,
+            "steps_per_s": (loop.env_steps - steps0) / elapsed, "updates_per_s": (loop.updates - updates0) / elapsed,
+            "wall_time_s": loop.wall_time_s,
+        }
+        if self.run_dir is not None:
+            self._progress_log.append(row)
+        self._tb.scalars(loop.env_steps, {k: v for k, v in row.items() if v is not None}, "train")
+        if loop.env_steps >= loop.next_eval_at:
+            self._evaluate_and_log()
+        self._bar.show(eval=None if self.last_eval is None else f"{self.last_eval.mean_return:.1f}",
+                       lam=f"{reliability:.3f}", alpha=f"{self.learner.alpha:.3f}")
+        if self.run_dir is not None and loop.env_steps - loop.last_checkpoint_at >= self.checkpoint_every:
+            self._checkpoint()
+
+    def _evaluate_and_log(self) -> None:
+        loop = self.loop
+        result = self.evaluate()
+        self.last_eval = result
+        loop.last_eval_at = loop.env_steps
+        while loop.next_eval_at <= loop.env_steps:
+            loop.next_eval_at += self.eval_every
+        row = {"env_steps": loop.env_steps, "mean_return": result.mean_return, "std_return": result.std_return,
+               "n_episodes": result.n_episodes, "wall_time_s": loop.wall_time_s}
+        self.evaluations.append(row)
+        if self.run_dir is not None:
+            self._evaluations_log.append(row)
+        self._tb.scalars(loop.env_steps, {"mean_return": result.mean_return}, "eval")
+
+    # -- persistence -------------------------------------------------------------------------------
+    def _checkpoint(self) -> Path | None:
+        if self.run_dir is None:
+            return None
+        self.loop.last_checkpoint_at = self.loop.env_steps
+        return self.save(self.run_dir.checkpoint_path, include_buffer=True)
+
+    def summary(self) -> dict[str, Any]:
+        target = self.task.target_return
+        return {
+            "env_id": self.task.name, "algo": ALGO, "seed": self.seed, "target_return": target,
+            "sample_complexity": sample_complexity(self.evaluations, target),
+            "total_env_steps": self.loop.env_steps, "updates": self.loop.updates,
+            "trainable_params": self.trainable_params, "wall_time_s": round(self.loop.wall_time_s, 2),
+            "final_mean_return": self.evaluations[-1]["mean_return"] if self.evaluations else None,
+            "best_mean_return": max((e["mean_return"] for e in self.evaluations), default=None),
+            "commit": _git_commit(),
+        }
+
+    def _finish(self) -> None:
+        if self.run_dir is None:
+            return
+        self.run_dir.write_summary(self.summary())
+        if self.evaluations:
+            from siac.core.plotting import plot_learning_curve
+
+            plot_learning_curve(self.run_dir.path / "evaluations.csv", self.run_dir.curve_path,
+                                title=f"SIAC on {self.task.name} (seed {self.seed})", target=self.task.target_return)
+
+    def _state(self, include_buffer: bool) -> dict[str, Any]:
+        state = {
+            "algo": ALGO,
+            "config": self.config.to_dict(),
+            "task": {"name": self.task.name, "gym_id": self.task.gym_id, "make_kwargs": dict(self.task.make_kwargs),
+                     "target_return": self.task.target_return, "eval_episodes": self.task.eval_episodes},
+            "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
+            "eval_every": self.eval_every, "eval_episodes": self.eval_episodes,
+            "checkpoint_every": self.checkpoint_every,
+            "learner": self.learner.state_dict(),
+            "best_params": self.best_params,
+            "loop": dataclasses.asdict(self.loop),
+            "runner": self.runner.state_dict(),
+            "evaluations": self.evaluations,
+            "rng": {
+                "act": self.act_generator.get_state(), "update": self.update_generator.get_state(),
+                "warmup": _encode_numpy_state(self.warmup_rng.bit_generator.state),
+            },
+        }
+        if include_buffer:
+            state["buffer"] = self.buffer.state_dict()
+        return state
+
+    def save(self, path: str | Path, include_buffer: bool = False) -> Path:
+        """Write the agent (and, for resuming training, the replay buffer) atomically to ``path``."""
+        return save_checkpoint(self._state(include_buffer), path)
+
+    def _restore(self, state: dict[str, Any], buffer: bool) -> None:
+        try:
+            if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
+                raise CheckpointError(
+                    f"checkpoint is for obs_dim={state['obs_dim']}, act_dim={state['act_dim']}; this environment "
+                    f"has obs_dim={self.obs_dim}, act_dim={self.act_dim}")
+            self.learner.load_state_dict(state["learner"])
+            self.best_params = {k: v.to(self.device) for k, v in state["best_params"].items()}
+            self.loop = LoopState(**state["loop"])
+            self.runner.load_state_dict(state["runner"])
+            self.evaluations = list(state["evaluations"])
+            self.act_generator.set_state(state["rng"]["act"])
+            self.update_generator.set_state(state["rng"]["update"])
+            self.warmup_rng.bit_generator.state = _decode_numpy_state(state["rng"]["warmup"])
+            if buffer and "buffer" in state:
+                self.buffer.load_state_dict(state["buffer"])
+            if self.loop.phase == "update":
+                # Mid-round: the round's loss sums restart; the counters and schedule carry on.
+                self._round_sums = {}
+        except CheckpointError:
+            raise
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise CheckpointError(f"checkpoint does not fit this agent: {exc}") from exc
+
+    @classmethod
+    def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
+             run_dir: str | Path | None = None, progress: bool = True) -> SIAC:
+        """Re-create an agent from :meth:`save`'s file (its environment unless ``env`` is given)."""
+        state = load_checkpoint(path, algo=ALGO)
+        try:
+            config = SIACConfig.from_dict(state["config"])
+            task = TaskSpec(**state["task"])
+        except (KeyError, TypeError) as exc:
+            raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
+        agent = cls(env if env is not None else task, config, seed=state["seed"], device=device,
+                    target_return=task.target_return if env is None else None,
+                    eval_every=state["eval_every"], eval_episodes=state["eval_episodes"],
+                    checkpoint_every=state["checkpoint_every"], run_dir=run_dir, progress=progress)
+        agent._restore(state, buffer=True)
+        return agent
+
+    def close(self) -> None:
+        if self._evaluator is not None:
+            self._evaluator.close()
+        self.env.close()
+
+
+class _Interrupted(Exception):
+    """Internal: Ctrl-C was seen between two steps or updates."""
+
+
+def _encode_numpy_state(state: dict) -> dict:
+    # weights_only checkpoints hold plain containers; PCG64's 128-bit integers go in as strings.
+    return {k: _encode_numpy_state(v) if isinstance(v, dict) else (str(v) if isinstance(v, int) else v)
+            for k, v in state.items()}
+
+
+def _decode_numpy_state(state: dict) -> dict:
+    return {k: _decode_numpy_state(v) if isinstance(v, dict) else (int(v) if isinstance(v, str) and v.isdigit() else v)
+            for k, v in state.items()}
+
+
+__all__ = ["SIAC", "TrainingInterrupted", "LoopState"]

@@ -1,0 +1,166 @@
+"""SIAC's hyperparameters (Table III) and the presets of the self-comparison levels (Table II).
+
+Every field's docstring becomes its ``--help`` text on the command line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from siac.core.errors import ConfigError
+from siac.core.nn import Activation, InitScheme
+
+from .networks import Combine, InternalKind, Layout
+
+
+@dataclass
+class SIACConfig:
+    """Hyperparameters of SIAC. Defaults are the paper's Table III and the level-5 components."""
+
+    gamma: float = 0.99
+    """Discount factor gamma (Table III)."""
+    tau: float = 0.5
+    """Rate tau of the critic-loss average L-bar in Eq. (7) (Table III)."""
+    lr: float = 1e-4
+    """Global learning rate zeta (Table III); non-shared blocks and the temperature use it."""
+    shared_lr_scale: float = 0.5
+    """Learning rate of the shared blocks as a fraction of zeta (Section IV-A: one half)."""
+    buffer_size: int = 2**20
+    """Replay capacity M (Table III)."""
+    batch_size: int = 128
+    """Initial batch size N0 (Table III)."""
+    iterations: int = 1000
+    """Initial number of updates per round K0 (Table III)."""
+    round_steps: int = 1000
+    """Exploration steps T per round (Table III)."""
+    width: int = 256
+    """Network width m (Table III)."""
+    internal_layers: int = 2
+    """Number of layers L of the internal network (Fig. 3)."""
+    polyak: float = 5e-4
+    """Target-network rate eta in phi' <- eta*phi + (1-eta)*phi' (Table III)."""
+    kappa: float = 5e-3
+    """Rate kappa of the exploration-reward average R (Algorithm 1, line 18; Table III)."""
+    warmup_steps: int = 1024
+    """Uniform-random exploration steps before training (Appendix A)."""
+    target_entropy: Literal["log-dim", "neg-dim"] | float = "log-dim"
+    """Entropy target of the automatic temperature: 'log-dim' is +log(dim a) (the paper's SAC setting and
+    the authors' code), 'neg-dim' is SAC's usual -dim(a), or a number."""
+    initial_alpha: float = 1.0
+    """Initial entropy temperature alpha."""
+    internal: InternalKind = "densenet"
+    """Internal network: 'densenet' (L2 and up) or 'mlp' (level L1)."""
+    activation: Activation = "hardswish"
+    """Activation of the internal network and the decoders: 'hardswish' (L4 and up) or 'relu'."""
+    combine: Combine = "add"
+    """How the state and action codes are combined: 'add' (the paper's choice) or 'concat'."""
+    layout: Layout = "table-v"
+    """Widths: 'table-v' reproduces Table V's counts (encoders to m/2); 'text' reads Section III literally."""
+    init: InitScheme = "orthogonal"
+    """Initialisation: 'orthogonal' output layers (authors' code), 'normal' (literal N(0,1)), 'default'."""
+    batch_growth: bool = True
+    """Grow batch size and iterations with the buffer fill, rho = 1 + B/M (Section VI-B; level L5)."""
+    mixed_exploration: bool = False
+    """Mixed on-off policy exploration with a PPO helper (Section V; levels L3 and up)."""
+    actor_q_source: Literal["online-detached", "target"] = "online-detached"
+    """Critic used inside J: the online critic path with its parameters frozen, or the target network."""
+    reset_each_round: bool = False
+    """Reset the environment at the start of every round (literal Algorithm 1 line 8) instead of
+    continuing the running episode across rounds."""
+    log_std_min: float = -20.0
+    """Lower clamp of the policy's log standard deviation."""
+    log_std_max: float = 2.0
+    """Upper clamp of the policy's log standard deviation."""
+    reward_scale: float = 1.0
+    """Multiply rewards by this before storing them (the paper uses 1). The smooth-L1 critic loss, and so
+    lambda, depends on the reward scale: lower it if lambda stays near 0."""
+    lambda_warn_threshold: float = 0.01
+    """Warn when the critic reliability lambda stays below this value ..."""
+    lambda_warn_rounds: int = 20
+    """... for this many consecutive rounds."""
+
+    def validate(self) -> SIACConfig:
+        """Raise :class:`ConfigError` with one clear sentence for the first nonsensical value."""
+        checks: list[tuple[bool, str]] = [
+            (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
+            (0.0 < self.tau < 1.0, f"tau must be in (0, 1), got {self.tau}"),
+            (self.lr > 0.0 and math.isfinite(self.lr), f"lr must be positive, got {self.lr}"),
+            (0.0 <= self.shared_lr_scale, f"shared_lr_scale must be >= 0, got {self.shared_lr_scale}"),
+            (self.width > 1, f"width (m) must be > 1, got {self.width}"),
+            (self.internal_layers >= 1, f"internal_layers must be >= 1, got {self.internal_layers}"),
+            (self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}"),
+            (self.iterations >= 0, f"iterations must be >= 0, got {self.iterations}"),
+            (self.round_steps >= 1, f"round_steps must be >= 1, got {self.round_steps}"),
+            (0.0 < self.polyak <= 1.0, f"polyak (eta) must be in (0, 1], got {self.polyak}"),
+            (0.0 < self.kappa <= 1.0, f"kappa must be in (0, 1], got {self.kappa}"),
+            (self.warmup_steps >= 1, f"warmup_steps must be >= 1, got {self.warmup_steps}"),
+            (self.initial_alpha > 0.0, f"initial_alpha must be positive, got {self.initial_alpha}"),
+            (self.reward_scale > 0.0 and math.isfinite(self.reward_scale),
+             f"reward_scale must be positive, got {self.reward_scale}"),
+            (self.log_std_min < self.log_std_max, "log_std_min must be below log_std_max"),
+            (
+                self.buffer_size >= 2 * self.batch_size,
+                f"buffer_size ({self.buffer_size}) must be at least the largest batch "
+                f"({2 * self.batch_size} = 2 x batch_size, reached when the buffer is full)",
+            ),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
+        if self.mixed_exploration:
+            raise ConfigError(
+                "mixed on-off policy exploration (levels L3-L5) is not available yet; "
+                "use --preset l5-no-mixed, l2 or l1"
+            )
+        return self
+
+    def resolved_target_entropy(self, act_dim: int) -> float:
+        if self.target_entropy == "log-dim":
+            return math.log(act_dim)
+        if self.target_entropy == "neg-dim":
+            return -float(act_dim)
+        return float(self.target_entropy)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> SIACConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(f"unknown SIAC config fields: {', '.join(unknown)}")
+        return cls(**values)
+
+
+#: Table II, cumulative: L1 MLP internal network + adaptive objective; L2 DenseNet; L3 + mixed exploration;
+#: L4 + hard-swish; L5 + batch/iteration growth. ``l5-no-mixed`` is L5 without mixed exploration.
+PRESETS: dict[str, dict] = {
+    "l1": dict(internal="mlp", activation="relu", batch_growth=False, mixed_exploration=False),
+    "l2": dict(internal="densenet", activation="relu", batch_growth=False, mixed_exploration=False),
+    "l3": dict(internal="densenet", activation="relu", batch_growth=False, mixed_exploration=True),
+    "l4": dict(internal="densenet", activation="hardswish", batch_growth=False, mixed_exploration=True),
+    "l5": dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True),
+    "l5-no-mixed": dict(internal="densenet", activation="hardswish", batch_growth=True,
+                        mixed_exploration=False),
+}
+DEFAULT_PRESET = "l5-no-mixed"
+PRESET_DESCRIPTIONS = {
+    "l1": "integrated network with a 2-layer MLP internal network + adaptive objective (ReLU)",
+    "l2": "L1 with the DenseNet-like internal network",
+    "l3": "L2 + mixed on-off policy exploration (not available yet)",
+    "l4": "L3 + hard-swish (not available yet)",
+    "l5": "L4 + batch-size and iteration growth: the full paper algorithm (not available yet)",
+    "l5-no-mixed": "everything of L5 except mixed exploration (default)",
+}
+
+
+def preset(name: str, **overrides) -> SIACConfig:
+    """The configuration of a named preset, with field overrides applied (not validated)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of: {', '.join(PRESETS)}")
+    values = {**PRESETS[name], **overrides}
+    return SIACConfig(**values)

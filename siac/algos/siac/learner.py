@@ -1,0 +1,198 @@
+"""SIAC's learner: Part II of Algorithm 1 (lines 27-35) as a pure update function.
+
+:func:`siac_update` takes the parameters, the optimizer state, a batch, the noise and the scalars
+(L-bar, hyperparameters) and performs one step on Z = L - lambda J plus the temperature loss. It never
+touches an environment and draws no random numbers: the caller passes the noise, so the same inputs give
+the same result, and the function can later be batched over seeds.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch.func import functional_call, grad
+
+from siac.core.distributions import tanh_gaussian_sample
+from siac.core.optim import AdamState, adam_step_
+from siac.core.types import Batch
+
+from .losses import (
+    actor_objective,
+    adaptive_objective,
+    critic_loss,
+    reliability_update,
+    soft_td_target,
+    temperature_loss,
+)
+from .networks import IntegratedNetwork
+
+Params = dict[str, torch.Tensor]
+
+
+@dataclass(frozen=True)
+class UpdateHyper:
+    """The scalars of one update that do not change during training."""
+
+    gamma: float
+    tau: float
+    polyak: float
+    target_entropy: float
+    actor_q_source: Literal["online-detached", "target"] = "online-detached"
+
+
+#: The terms of one update: critic loss L ("critic"), actor objective J ("actor"), the temperature loss,
+#: lambda ("reliability"), the new L-bar ("loss_average"), and detached log-probabilities and Q values.
+LossTerms = dict[str, torch.Tensor]
+
+
+def compute_target(net: IntegratedNetwork, target_params: Params, batch: Batch, noise_next: torch.Tensor,
+                   alpha: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Algorithm 1 lines 29-30: a' ~ pi_phi'(s'), then the soft twin-min target, all from phi'."""
+    with torch.no_grad():
+        next_code = functional_call(net, target_params, ("encode_state", batch.next_obs))
+        mean, log_std = functional_call(net, target_params, ("policy_from_code", next_code))
+        next_action, next_log_prob = tanh_gaussian_sample(mean, log_std, noise_next)
+        nq1, nq2 = functional_call(net, target_params, ("q_from_code", next_code, next_action))
+        return soft_td_target(batch.reward, batch.terminated, nq1, nq2, next_log_prob, alpha, gamma)
+
+
+def compute_loss_terms(
+    net: IntegratedNetwork,
+    params: Params,
+    log_alpha: torch.Tensor,
+    target_params: Params,
+    batch: Batch,
+    target: torch.Tensor,
+    noise_pi: torch.Tensor,
+    loss_average: torch.Tensor,
+    hp: UpdateHyper,
+) -> LossTerms:
+    """Lines 31-33: L on the critic path, lambda from L before the step, J on the actor path.
+
+    The state code is computed once and used by both paths: the critic loss reaches the state encoder
+    through Q(s, a), the actor objective through pi(s). Inside J the Q values are computed with frozen
+    critic-path parameters (``actor_q_source``), so J cannot move the critic: it reaches the network only
+    through the sampled action and its log-probability.
+    """
+    alpha = log_alpha.exp().detach()
+    state_code = functional_call(net, params, ("encode_state", batch.obs))
+    q1, q2 = functional_call(net, params, ("q_from_code", state_code, batch.action))
+    loss = critic_loss(q1, q2, target)
+    new_average, reliability = reliability_update(loss_average, loss.detach(), hp.tau)
+
+    mean, log_std = functional_call(net, params, ("policy_from_code", state_code))
+    action, log_prob = tanh_gaussian_sample(mean, log_std, noise_pi)
+    if hp.actor_q_source == "online-detached":
+        frozen = {name: value.detach() for name, value in params.items()}
+        q1_pi, q2_pi = functional_call(net, frozen, ("q_from_code", state_code.detach(), action))
+    else:
+        target_code = functional_call(net, target_params, ("encode_state", batch.obs)).detach()
+        q1_pi, q2_pi = functional_call(net, target_params, ("q_from_code", target_code, action))
+    objective = actor_objective(q1_pi, q2_pi, log_prob, alpha)
+    alpha_loss = temperature_loss(log_alpha, log_prob.detach(), hp.target_entropy)
+    return {"critic": loss, "actor": objective, "temperature": alpha_loss, "reliability": reliability,
+            "loss_average": new_average, "log_prob": log_prob.detach(), "q": q1.detach()}
+
+
+@dataclass
+class LearnerState:
+    """Everything the update reads and writes. Parameters and moments are tensors on one device."""
+
+    params: Params
+    target_params: Params
+    log_alpha: torch.Tensor
+    optimizer: AdamState
+    loss_average: torch.Tensor  # L-bar, a 0-d tensor so that the update needs no host value
+
+
+def _objective(params, log_alpha, net, target_params, batch, target, noise_pi, loss_average, hp):
+    terms = compute_loss_terms(net, params, log_alpha, target_params, batch, target, noise_pi,
+                               loss_average, hp)
+    total = adaptive_objective(terms["critic"], terms["actor"], terms["reliability"]) + terms["temperature"]
+    return total, terms
+
+
+def siac_update(
+    net: IntegratedNetwork,
+    state: LearnerState,
+    batch: Batch,
+    noise_next: torch.Tensor,
+    noise_pi: torch.Tensor,
+    hp: UpdateHyper,
+) -> LossTerms:
+    """One iteration k of Algorithm 1 (lines 29-35), in place on ``state``; returns the loss terms."""
+    alpha = state.log_alpha.exp().detach()
+    target = compute_target(net, state.target_params, batch, noise_next, alpha, hp.gamma)
+    grads, terms = grad(_objective, argnums=(0, 1), has_aux=True)(
+        state.params, state.log_alpha, net, state.target_params, batch, target, noise_pi,
+        state.loss_average, hp,
+    )
+    param_grads, alpha_grad = grads
+    names = list(state.params)
+    with torch.no_grad():
+        adam_step_([*(state.params[n] for n in names), state.log_alpha],
+                   [*(param_grads[n] for n in names), alpha_grad], state.optimizer)
+        # Line 35: phi' <- eta phi + (1 - eta) phi'.
+        torch._foreach_lerp_([state.target_params[n] for n in names], [state.params[n] for n in names],
+                             hp.polyak)
+        state.loss_average = terms["loss_average"]
+    return terms
+
+
+class SIACLearner:
+    """Owns the network, its target copy, the temperature and the optimizer state; updates on batches."""
+
+    def __init__(self, net: IntegratedNetwork, *, lr: float, shared_lr_scale: float, initial_alpha: float,
+                 hp: UpdateHyper):
+        self.net = net
+        self.target_net = copy.deepcopy(net).requires_grad_(False)
+        self.hp = hp
+        device = next(net.parameters()).device
+        # Detached views share storage with the modules, so in-place steps are seen by acting and saving.
+        params = {n: p.detach() for n, p in net.named_parameters()}
+        target_params = {n: p.detach() for n, p in self.target_net.named_parameters()}
+        lrs = [lr * shared_lr_scale if IntegratedNetwork.is_shared(n) else lr for n in params] + [lr]
+        log_alpha = torch.tensor(math.log(initial_alpha), device=device)
+        self.state = LearnerState(
+            params=params, target_params=target_params, log_alpha=log_alpha,
+            optimizer=AdamState.zeros_like([*params.values(), log_alpha], lrs),
+            loss_average=torch.tensor(1.0, device=device),  # line 3: L-bar <- 1, lambda <- 1/e
+        )
+
+    @property
+    def alpha(self) -> float:
+        return float(self.state.log_alpha.exp())
+
+    @property
+    def reliability(self) -> float:
+        return math.exp(-float(self.state.loss_average) ** 2)
+
+    def update(self, batch: Batch, noise_next: torch.Tensor, noise_pi: torch.Tensor) -> LossTerms:
+        return siac_update(self.net, self.state, batch, noise_next, noise_pi, self.hp)
+
+    def state_dict(self) -> dict:
+        return {
+            "net": self.net.state_dict(),
+            "target_net": self.target_net.state_dict(),
+            "log_alpha": self.state.log_alpha.clone(),
+            "optimizer": self.state.optimizer.state_dict(),
+            "loss_average": self.state.loss_average.clone(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.net.load_state_dict(state["net"])
+        self.target_net.load_state_dict(state["target_net"])
+        with torch.no_grad():
+            self.state.log_alpha.copy_(state["log_alpha"])
+        optimizer = AdamState.from_state_dict(state["optimizer"])
+        if len(optimizer.exp_avg) != len(self.state.optimizer.exp_avg):
+            raise ValueError("optimizer state does not match the network")
+        device = self.state.log_alpha.device
+        optimizer.exp_avg = [t.to(device) for t in optimizer.exp_avg]
+        optimizer.exp_avg_sq = [t.to(device) for t in optimizer.exp_avg_sq]
+        self.state.optimizer = optimizer
+        self.state.loss_average = state["loss_average"].to(device).clone()

@@ -1,0 +1,235 @@
+"""Command line: ``siac train``, ``siac eval`` and ``siac params``.
+
+Every option's help text comes from the documented fields of the configuration dataclasses.
+Errors caused by the input print one line and exit with status 2; Ctrl-C saves a checkpoint and exits
+with status 130; a non-finite loss exits with status 3 and keeps the last good checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+import torch
+import tyro
+
+from siac.algos.registry import ALGORITHMS, get_algorithm
+from siac.algos.siac.config import DEFAULT_PRESET, PRESET_DESCRIPTIONS, PRESETS, SIACConfig, preset
+from siac.core.errors import NonFiniteLossError, UserError
+
+
+@dataclass
+class TrainCommand:
+    """Train an agent on a Gymnasium environment with a continuous (Box) action space."""
+
+    env: str
+    """Environment id: a task of the registry (e.g. LunarLanderContinuous-v3), any Gymnasium id, or
+    'module:EnvId' to import the module that registers a custom environment."""
+    algo: Literal["siac"] = "siac"
+    """Algorithm."""
+    preset: str = DEFAULT_PRESET
+    """Named configuration: l1, l2, l5-no-mixed (default); l3-l5 need mixed exploration (not yet)."""
+    total_steps: int = 300_000
+    """Environment samplings to train for (random warm-up included, evaluation excluded)."""
+    seed: int = 0
+    """Random seed. Seeds 0-49 are for reported results; use seeds >= 100 while developing."""
+    out: Path | None = None
+    """Run directory (default: runs/<env>/<algo>-<preset>-seed<seed>). An existing run of the same
+    configuration is resumed from its last checkpoint."""
+    target: float | None = None
+    """Target return for the sample complexity (default: the task's Table I value, if any)."""
+    eval_every: int = 10_000
+    """Evaluate every this many environment samplings (at the end of the round that crosses it)."""
+    eval_episodes: int | None = None
+    """Episodes per evaluation (default: the task's, 100; 500 for BipedalWalkerHardcore)."""
+    checkpoint_every: int = 10_000
+    """Write a checkpoint every this many environment samplings."""
+    device: str = "cpu"
+    """Torch device: cpu or cuda."""
+    threads: int | None = None
+    """Torch CPU threads (default: torch's choice)."""
+    progress: bool = True
+    """Show a progress bar."""
+    tensorboard: bool = False
+    """Also write TensorBoard logs to <out>/tensorboard."""
+    siac: Annotated[SIACConfig, tyro.conf.OmitArgPrefixes] = dataclasses.field(default_factory=SIACConfig)
+    """SIAC hyperparameters (defaults from --preset)."""
+
+
+@dataclass
+class EvalCommand:
+    """Evaluate a saved agent with deterministic actions; optionally record a video of one episode."""
+
+    path: Path
+    """A run directory (its checkpoints/last.pt is used) or a checkpoint file."""
+    episodes: int = 10
+    """Number of evaluation episodes."""
+    video: Path | None = None
+    """Write a video of one episode to this path (.mp4 or .gif)."""
+    env: str | None = None
+    """Evaluate on another environment id than the one trained on (same spaces needed)."""
+    device: str = "cpu"
+    """Torch device."""
+
+
+@dataclass
+class ParamsCommand:
+    """Count the trainable parameters of a configuration (the quantity of the paper's Table V)."""
+
+    env: str
+    """Environment id (its observation and action sizes decide the count)."""
+    preset: str = DEFAULT_PRESET
+    """Named configuration."""
+    json: bool = False
+    """Print JSON instead of a table."""
+    siac: Annotated[SIACConfig, tyro.conf.OmitArgPrefixes] = dataclasses.field(default_factory=SIACConfig)
+    """SIAC hyperparameters (defaults from --preset)."""
+
+
+def _preset_default(argv: list[str]) -> SIACConfig:
+    """The preset named on the command line (read before the full parse, so it sets the defaults)."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", default=DEFAULT_PRESET)
+    known, _ = pre.parse_known_args(argv)
+    return preset(known.preset)
+
+
+def _resolve_checkpoint(path: Path) -> Path:
+    return path / "checkpoints" / "last.pt" if path.is_dir() else path
+
+
+def train(args: TrainCommand) -> int:
+    if args.preset not in PRESETS:
+        raise UserError(f"unknown preset {args.preset!r}; choose one of: {', '.join(PRESETS)}")
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    algorithm = get_algorithm(args.algo)
+    out = args.out or Path("runs") / args.env.replace(":", "_").replace("/", "_") / (
+        f"{args.algo}-{args.preset}-seed{args.seed}")
+    agent = algorithm.make_agent(
+        args.env, args.siac, seed=args.seed, device=args.device, target_return=args.target,
+        eval_every=args.eval_every, eval_episodes=args.eval_episodes, run_dir=out,
+        checkpoint_every=args.checkpoint_every, progress=args.progress, tensorboard=args.tensorboard,
+    )
+    print(f"training {args.algo} ({args.preset}) on {agent.task.name}, seed {args.seed}, "
+          f"{agent.trainable_params:,} parameters -> {out}", file=sys.stderr)
+    try:
+        agent.learn(args.total_steps)
+    finally:
+        agent.close()
+    summary = agent.summary()
+    print(one_line_summary(summary))
+    print(f"learning curve: {out / 'learning_curve.png'}")
+    return 0
+
+
+def one_line_summary(summary: dict) -> str:
+    name, seed = summary["env_id"], summary["seed"]
+    best = summary.get("best_mean_return")
+    best_text = "n/a" if best is None else f"{best:.1f}"
+    if summary["target_return"] is None:
+        return f"{name} seed {seed}: {summary['total_env_steps']:,} samplings, best mean return {best_text} (no target)"
+    if summary["sample_complexity"] is not None:
+        return (f"{name} seed {seed}: reached {summary['target_return']:g} after {summary['sample_complexity']:,} "
+                f"samplings (best mean return {best_text})")
+    return (f"{name} seed {seed}: target {summary['target_return']:g} not reached within "
+            f"{summary['total_env_steps']:,} steps (best mean return {best_text})")
+
+
+def evaluate(args: EvalCommand) -> int:
+    from siac.algos.siac import SIAC
+    from siac.core.evaluation import record_video
+
+    agent = SIAC.load(_resolve_checkpoint(args.path), env=args.env, device=args.device, progress=False)
+    try:
+        result = agent.evaluate(args.episodes)
+        print(f"{agent.task.name}: mean return {result.mean_return:.2f} +/- {result.std_return:.2f} over "
+              f"{result.n_episodes} episodes (env steps trained: {agent.loop.env_steps:,})")
+        if args.video is not None:
+            path, ret = record_video(agent.task, lambda o: agent.predict(o, deterministic=True), args.video,
+                                     seed=agent.eval_seed)
+            print(f"video of one episode (return {ret:.2f}): {path}")
+    finally:
+        agent.close()
+    return 0
+
+
+def params(args: ParamsCommand) -> int:
+    from siac.algos.siac.networks import IntegratedNetwork
+    from siac.core.envs import check_spaces, make_env, resolve_task
+    from siac.core.nn import count_parameters
+
+    cfg = args.siac
+    env = make_env(resolve_task(args.env))
+    obs_dim, act_dim = check_spaces(env)
+    env.close()
+    net = IntegratedNetwork(obs_dim, act_dim, width=cfg.width, internal_layers=cfg.internal_layers,
+                            internal=cfg.internal, activation=cfg.activation, combine=cfg.combine,
+                            layout=cfg.layout, init="default")
+    blocks: dict[str, int] = {}
+    for name, p in net.named_parameters():
+        blocks[net.block_of(name)] = blocks.get(net.block_of(name), 0) + p.numel()
+    total = count_parameters(net)
+    paper = TABLE_V.get((obs_dim, act_dim))
+    if args.json:
+        print(json.dumps({"env": args.env, "obs_dim": obs_dim, "act_dim": act_dim, "total": total,
+                          "blocks": blocks, "table_v": paper}))
+        return 0
+    print(f"{args.env}: dim(s)={obs_dim}, dim(a)={act_dim}, layout={cfg.layout}, m={cfg.width}, "
+          f"L={cfg.internal_layers}, internal={cfg.internal}")
+    for block, n in blocks.items():
+        print(f"  {block:<16}{n:>12,}")
+    print(f"  {'total':<16}{total:>12,}")
+    if paper is not None:
+        print(f"  Table V (SIAC):  {paper:>11,}  (ours {total - paper:+,}, {100 * (total - paper) / paper:+.2f}%)")
+    return 0
+
+
+#: The paper's Table V, SIAC column, for the low-dimensional tasks, keyed by (dim s, dim a).
+TABLE_V = {(8, 2): 676_352, (24, 4): 681_472, (28, 8): 684_544}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = {"train": TrainCommand, "eval": EvalCommand, "params": ParamsCommand}
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
+        print("usage: siac {train,eval,params} [--help]\n\n"
+              "  train   train an agent (SIAC) on a Box-action Gymnasium environment\n"
+              "  eval    evaluate a saved agent, optionally recording a video\n"
+              "  params  count the trainable parameters of a configuration (Table V)\n\n"
+              "presets:\n" + "\n".join(f"  {k:<12}{v}" for k, v in PRESET_DESCRIPTIONS.items()),
+              file=sys.stderr if argv and argv[0] not in ("-h", "--help") else sys.stdout)
+        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    name, rest = argv[0], argv[1:]
+    try:
+        cls = commands[name]
+        if cls in (TrainCommand, ParamsCommand):
+            default_cfg = _preset_default(rest)
+            defaults = cls(env="", siac=default_cfg)  # type: ignore[call-arg]
+            args = tyro.cli(cls, args=rest, default=defaults, prog=f"siac {name}")
+            if not args.env:
+                raise UserError("--env is required")
+            args.siac.validate()
+        else:
+            args = tyro.cli(cls, args=rest, prog=f"siac {name}")
+        return {"train": train, "eval": evaluate, "params": params}[name](args)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except NonFiniteLossError as exc:
+        print(f"error: training stopped: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt as exc:
+        print(f"\n{exc}" if str(exc) else "\ninterrupted", file=sys.stderr)
+        return 130
+
+
+__all__ = ["main", "ALGORITHMS"]
+
+if __name__ == "__main__":
+    sys.exit(main())

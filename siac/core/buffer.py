@@ -1,0 +1,73 @@
+"""A uniform replay buffer of fixed capacity (a ring), storing transitions as tensors on one device.
+
+It knows nothing of any algorithm. Sampling draws indices with the caller's generator and gathers them,
+so it costs O(batch size) whatever the fill. ``terminated`` marks true episode ends only: a transition
+cut by a time limit is stored with ``terminated = 0`` so that learners bootstrap through it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .types import Batch
+
+
+class ReplayBuffer:
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, device: str | torch.device = "cpu"):
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.capacity, self.obs_dim, self.act_dim = capacity, obs_dim, act_dim
+        self.device = torch.device(device)
+        # torch.empty reserves address space only: pages are touched (and count as memory) as they fill.
+        self.obs = torch.empty((capacity, obs_dim), dtype=torch.float32, device=self.device)
+        self.next_obs = torch.empty((capacity, obs_dim), dtype=torch.float32, device=self.device)
+        self.action = torch.empty((capacity, act_dim), dtype=torch.float32, device=self.device)
+        self.reward = torch.empty((capacity,), dtype=torch.float32, device=self.device)
+        self.terminated = torch.empty((capacity,), dtype=torch.float32, device=self.device)
+        self.size = 0  # B in Algorithm 1
+        self.position = 0  # next slot to write
+        self.total_added = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
+            terminated: bool) -> None:
+        """Store one transition (Algorithm 1 line 13: B <- min(B + 1, M))."""
+        i = self.position
+        self.obs[i] = torch.as_tensor(obs, dtype=torch.float32)
+        self.action[i] = torch.as_tensor(action, dtype=torch.float32)
+        self.reward[i] = float(reward)
+        self.next_obs[i] = torch.as_tensor(next_obs, dtype=torch.float32)
+        self.terminated[i] = 1.0 if terminated else 0.0
+        self.position = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+        self.total_added += 1
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> Batch:
+        """A minibatch drawn uniformly with replacement from the stored transitions."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
+        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminated[idx])
+
+    def state_dict(self) -> dict:
+        """The stored transitions in insertion-independent slot order, plus the ring's counters."""
+        n = self.size
+        return {
+            "capacity": self.capacity, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+            "size": n, "position": self.position, "total_added": self.total_added,
+            "obs": self.obs[:n].cpu().clone(), "action": self.action[:n].cpu().clone(),
+            "reward": self.reward[:n].cpu().clone(), "next_obs": self.next_obs[:n].cpu().clone(),
+            "terminated": self.terminated[:n].cpu().clone(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for key in ("capacity", "obs_dim", "act_dim"):
+            if int(state[key]) != getattr(self, key):
+                raise ValueError(f"replay buffer {key} is {state[key]} in the checkpoint, {getattr(self, key)} here")
+        n = int(state["size"])
+        for key in ("obs", "action", "reward", "next_obs", "terminated"):
+            getattr(self, key)[:n] = state[key].to(self.device)
+        self.size, self.position, self.total_added = n, int(state["position"]), int(state["total_added"])

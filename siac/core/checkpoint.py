@@ -1,0 +1,58 @@
+"""Checkpoint files: written atomically, read back with clear errors.
+
+A checkpoint is written to a temporary file in the same directory, flushed to disk, then renamed over
+the old one, so a crash mid-write (even SIGKILL) leaves the previous checkpoint intact and loadable.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .errors import CheckpointError
+
+FORMAT = "siac-checkpoint"
+FORMAT_VERSION = 1
+
+
+def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:
+    """Atomically write ``payload`` (tensors, numbers, strings, dicts) to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    document = {"format": FORMAT, "format_version": FORMAT_VERSION, **payload}
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            torch.save(document, handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | Path, *, algo: str | None = None) -> dict[str, Any]:
+    """Read a checkpoint; raise :class:`CheckpointError` if it is missing, corrupt or of another kind."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        # weights_only=True: a checkpoint is data, never code to run.
+        document = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for truncated or foreign files
+        raise CheckpointError(f"{path} is not a readable checkpoint (corrupt or truncated?): "
+                              f"{type(exc).__name__}") from exc
+    if not isinstance(document, dict) or document.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a SIAC project checkpoint")
+    if document.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path} has checkpoint format version {document.get('format_version')}, "
+                              f"this version reads {FORMAT_VERSION}")
+    if algo is not None and document.get("algo") != algo:
+        raise CheckpointError(f"{path} holds a {document.get('algo')!r} agent, not {algo!r}")
+    return document

@@ -1,0 +1,282 @@
+"""Task registry and environment construction.
+
+A *task* is what a user names on the command line (``--env LunarLanderContinuous-v3``). It maps to a
+gymnasium id plus keyword arguments for :func:`gymnasium.make`, the target return from the paper's
+Table I, and the number of evaluation episodes that the target is judged over.
+
+:data:`TASKS` holds the tasks that gymnasium provides; later work adds PyBullet and pixel tasks with
+:func:`register_task`. Any other gymnasium id (including gymnasium's ``module:EnvId`` form, where importing
+``module`` registers ``EnvId``) is accepted by :func:`resolve_task` with a user-given target.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from siac.core.errors import ConfigError, EnvironmentSpecError
+
+__all__ = [
+    "TASKS",
+    "TaskSpec",
+    "check_spaces",
+    "make_env",
+    "register_task",
+    "resolve_task",
+]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task: how to build its environment and when it counts as solved.
+
+    Attributes:
+        name: The id users type (e.g. ``"LunarLanderContinuous-v3"``).
+        gym_id: The id passed to :func:`gymnasium.make`; may be of the form ``"module:EnvId"``.
+        make_kwargs: Extra keyword arguments for :func:`gymnasium.make` (e.g. ``{"continuous": True}``).
+        target_return: Mean evaluation return at which the task counts as solved, or ``None`` if unknown.
+        eval_episodes: Number of episodes the mean evaluation return is taken over.
+        description: Free text shown to users.
+    """
+
+    name: str
+    gym_id: str
+    make_kwargs: dict[str, Any] = field(default_factory=dict, hash=False)
+    target_return: float | None = None
+    eval_episodes: int = 100
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        # Keep our own copy so that mutating the caller's dict cannot change a registered task.
+        object.__setattr__(self, "make_kwargs", dict(self.make_kwargs))
+
+
+TASKS: dict[str, TaskSpec] = {}
+
+
+def register_task(spec: TaskSpec) -> TaskSpec:
+    """Add ``spec`` to :data:`TASKS` under ``spec.name`` and return it.
+
+    Raises:
+        ValueError: A task of that name is already registered.
+    """
+    if spec.name in TASKS:
+        raise ValueError(f"task {spec.name!r} is already registered")
+    TASKS[spec.name] = spec
+    return spec
+
+
+# Table I of Zheng, Kurt and Wang (2022): target returns of the tasks gymnasium provides.
+register_task(
+    TaskSpec(
+        name="LunarLanderContinuous-v3",
+        gym_id="LunarLander-v3",
+        make_kwargs={"continuous": True},
+        target_return=200.0,
+        description="Box2D lunar lander with continuous main and side engines (paper Table I).",
+    )
+)
+register_task(
+    TaskSpec(
+        name="BipedalWalker-v3",
+        gym_id="BipedalWalker-v3",
+        target_return=300.0,
+        description="Box2D bipedal walker on flat-ish terrain (paper Table I).",
+    )
+)
+register_task(
+    TaskSpec(
+        name="BipedalWalkerHardcore-v3",
+        gym_id="BipedalWalker-v3",
+        make_kwargs={"hardcore": True},
+        target_return=300.0,
+        eval_episodes=500,
+        description="Box2D bipedal walker with ladders, stumps and pitfalls (paper Table I).",
+    )
+)
+register_task(
+    TaskSpec(
+        name="Pendulum-v1",
+        gym_id="Pendulum-v1",
+        target_return=-400.0,
+        description="Pendulum swing-up; not a paper task (used by the project's learning test).",
+    )
+)
+
+
+def _suggestions(env_id: str, n: int = 3) -> list[str]:
+    """Close matches to ``env_id`` among registered tasks and gymnasium ids (case-insensitive)."""
+    candidates = list(dict.fromkeys([*TASKS, *gymnasium.registry]))
+    by_lower: dict[str, str] = {}
+    for c in candidates:
+        by_lower.setdefault(c.lower(), c)
+    matches = difflib.get_close_matches(env_id.lower(), list(by_lower), n=n, cutoff=0.6)
+    return [by_lower[m] for m in matches]
+
+
+def _unknown_id_message(env_id: str, context: str = "", prefix: str = "") -> str:
+    hint = [prefix + h for h in _suggestions(env_id)]
+    msg = f"unknown environment id {prefix + env_id!r}{context}"
+    if hint:
+        msg += "; did you mean " + ", ".join(repr(h) for h in hint) + "?"
+    else:
+        msg += "; known tasks: " + ", ".join(TASKS)
+    return msg
+
+
+def _import_env_module(module: str, env_id: str) -> None:
+    """Import ``module`` (which should register ``env_id`` with gymnasium) or raise a clear error."""
+    if not module:
+        raise EnvironmentSpecError(f"environment id {env_id!r} has an empty module name before ':'")
+    try:
+        importlib.import_module(module)
+    except ModuleNotFoundError as ex:
+        if ex.name is not None and ex.name != module and not module.startswith(ex.name + "."):
+            raise EnvironmentSpecError(
+                f"importing module {module!r} (to register {env_id!r}) failed: "
+                f"it needs module {ex.name!r}, which is not installed"
+            ) from ex
+        raise EnvironmentSpecError(
+            f"cannot import module {module!r} to register environment {env_id!r}: no module named "
+            f"{ex.name or module!r} (is it installed, or on PYTHONPATH?)"
+        ) from ex
+    except Exception as ex:  # user code failed while importing
+        raise EnvironmentSpecError(
+            f"importing module {module!r} (to register {env_id!r}) failed: {type(ex).__name__}: {ex}"
+        ) from ex
+
+
+def resolve_task(env_id: str, target: float | None = None, eval_episodes: int | None = None) -> TaskSpec:
+    """Turn a user-typed environment id into a :class:`TaskSpec`.
+
+    Registered tasks (:data:`TASKS`) come with their own target and episode count; ``target`` and
+    ``eval_episodes`` override them when given. Any other gymnasium id, including ``"module:EnvId"``
+    (the module is imported so that it registers ``EnvId``), becomes a task with the given target
+    (``None`` if not given) and ``eval_episodes`` (default 100).
+
+    Raises:
+        EnvironmentSpecError: The id is not known to gymnasium, or its module cannot be imported.
+        ConfigError: ``target`` is not finite or ``eval_episodes`` is below 1.
+    """
+    if target is not None and not math.isfinite(target):
+        raise ConfigError(f"target return must be a finite number, got {target}")
+    if eval_episodes is not None and eval_episodes < 1:
+        raise ConfigError(f"eval_episodes must be at least 1, got {eval_episodes}")
+
+    overrides: dict[str, Any] = {}
+    if target is not None:
+        overrides["target_return"] = float(target)
+    if eval_episodes is not None:
+        overrides["eval_episodes"] = int(eval_episodes)
+
+    if env_id in TASKS:
+        return replace(TASKS[env_id], **overrides)
+
+    module, sep, bare_id = env_id.partition(":")
+    if sep:
+        _import_env_module(module, env_id)
+        if bare_id not in gymnasium.registry:
+            raise EnvironmentSpecError(
+                _unknown_id_message(
+                    bare_id,
+                    context=f" (module {module!r} was imported but did not register {bare_id!r})",
+                    prefix=module + ":",
+                )
+            )
+        description = f"gymnasium environment {bare_id!r} registered by module {module!r}"
+    else:
+        if env_id not in gymnasium.registry:
+            raise EnvironmentSpecError(_unknown_id_message(env_id))
+        description = f"gymnasium environment {env_id!r}"
+
+    return TaskSpec(
+        name=env_id,
+        gym_id=env_id,
+        target_return=overrides.get("target_return"),
+        eval_episodes=overrides.get("eval_episodes", 100),
+        description=description,
+    )
+
+
+def check_spaces(env: gymnasium.Env) -> tuple[int, int]:
+    """Check that SIAC can work with ``env``'s spaces and return ``(obs_dim, act_dim)``.
+
+    The action space must be a 1-D float :class:`gymnasium.spaces.Box` with finite bounds; the
+    observation space must be a 1-D :class:`gymnasium.spaces.Box` (pixel observations come with the
+    pixel-encoder work).
+
+    Raises:
+        EnvironmentSpecError: A space is not supported.
+    """
+    name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    act = env.action_space
+    if not isinstance(act, spaces.Box):
+        raise EnvironmentSpecError(
+            f"SIAC needs a continuous Box action space, but {name!r} has {type(act).__name__} "
+            f"action space {act}"
+        )
+    if len(act.shape) != 1:
+        raise EnvironmentSpecError(
+            f"SIAC needs a 1-D Box action space, but {name!r} has action shape {act.shape}"
+        )
+    if not np.issubdtype(act.dtype, np.floating):
+        raise EnvironmentSpecError(
+            f"SIAC needs a float Box action space, but {name!r} has action dtype {act.dtype}"
+        )
+    if not (np.all(np.isfinite(act.low)) and np.all(np.isfinite(act.high))):
+        raise EnvironmentSpecError(
+            f"SIAC needs finite action bounds, but {name!r} has low={act.low}, high={act.high}"
+        )
+    if not np.all(act.high > act.low):
+        raise EnvironmentSpecError(
+            f"SIAC needs action bounds with high > low, but {name!r} has low={act.low}, high={act.high}"
+        )
+
+    obs = env.observation_space
+    if not isinstance(obs, spaces.Box) or len(obs.shape) != 1:
+        what = f"{type(obs).__name__} of shape {obs.shape}" if isinstance(obs, spaces.Box) else str(obs)
+        raise EnvironmentSpecError(
+            f"SIAC currently needs a 1-D Box observation space, but {name!r} has {what}; "
+            "pixel observations come with the pixel-encoder work"
+        )
+    return int(obs.shape[0]), int(act.shape[0])
+
+
+def make_env(spec: TaskSpec, *, render_mode: str | None = None) -> gymnasium.Env:
+    """Build the environment of ``spec`` and check its spaces with :func:`check_spaces`.
+
+    The environment is built from ``spec.gym_id`` and ``spec.make_kwargs`` (so our task names never go
+    through gymnasium's deprecated aliases). The environment is closed before any error is raised.
+
+    Raises:
+        EnvironmentSpecError: gymnasium cannot build the environment, or its spaces are not supported.
+    """
+    try:
+        with warnings.catch_warnings():
+            # Box2D's SWIG bindings emit these on import; under ``-W error`` they even crash the interpreter.
+            warnings.filterwarnings(
+                "ignore",
+                message=r"builtin type (SwigPy\w*|swigvarlink) has no __module__ attribute",
+                category=DeprecationWarning,
+            )
+            env = gymnasium.make(spec.gym_id, render_mode=render_mode, **spec.make_kwargs)
+    except gymnasium.error.Error as ex:
+        raise EnvironmentSpecError(f"cannot build environment {spec.name!r}: {ex}") from ex
+    except ModuleNotFoundError as ex:
+        raise EnvironmentSpecError(
+            f"cannot build environment {spec.name!r}: module {ex.name!r} is not installed"
+        ) from ex
+    try:
+        check_spaces(env)
+    except BaseException:
+        env.close()
+        raise
+    return env

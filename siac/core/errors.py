@@ -1,0 +1,32 @@
+"""User-facing errors.
+
+Every exception that a user can cause by what they typed (a bad env id, a nonsense hyperparameter, a
+checkpoint that does not fit) derives from :class:`UserError`. The CLI prints these as one line and exits
+non-zero without a traceback; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+
+class UserError(Exception):
+    """Base class for errors caused by user input rather than by a bug."""
+
+
+class ConfigError(UserError):
+    """A hyperparameter or option is out of its valid range."""
+
+
+class EnvironmentSpecError(UserError):
+    """The environment id is unknown, or its spaces are not supported."""
+
+
+class CheckpointError(UserError):
+    """A checkpoint is missing, corrupt, or does not fit the agent it is loaded into."""
+
+
+class RunDirectoryError(UserError):
+    """The output directory holds a different run."""
+
+
+class NonFiniteLossError(RuntimeError):
+    """A loss became NaN or infinite; training stops and keeps the last good checkpoint."""

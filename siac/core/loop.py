@@ -1,0 +1,97 @@
+"""The environment side of training: stepping one environment, episode bookkeeping, action scaling.
+
+Nothing here computes a loss or knows an algorithm: a runner turns actions into transitions.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+
+def episode_seed(base_seed: int, episode_index: int) -> int:
+    """The reset seed of the n-th episode, derived from the run seed so that a resumed run can reproduce
+    the episodes it would have seen."""
+    return int(np.random.SeedSequence([base_seed, episode_index]).generate_state(1)[0])
+
+
+class ActionScaler:
+    """Maps the policy's tanh range [-1, 1] onto a Box action space's bounds and back."""
+
+    def __init__(self, space: gym.spaces.Box):
+        self.low = space.low.astype(np.float64)
+        self.high = space.high.astype(np.float64)
+
+    def to_env(self, action: np.ndarray) -> np.ndarray:
+        return (self.low + (np.asarray(action, dtype=np.float64) + 1.0) * 0.5 * (self.high - self.low)).astype(
+            np.float32)
+
+    def from_env(self, action: np.ndarray) -> np.ndarray:
+        return (2.0 * (np.asarray(action, dtype=np.float64) - self.low) / (self.high - self.low) - 1.0).astype(
+            np.float32)
+
+
+@dataclass
+class Transition:
+    obs: np.ndarray
+    action: np.ndarray  # in the policy's [-1, 1] range
+    reward: float
+    next_obs: np.ndarray
+    terminated: bool
+    truncated: bool
+
+
+class EnvRunner:
+    """Steps one environment, resetting it when an episode ends, and records episode returns."""
+
+    def __init__(self, env: gym.Env, seed: int, scaler: ActionScaler, history: int = 100):
+        self.env, self.seed, self.scaler = env, seed, scaler
+        self.episodes_started = 0
+        self.obs: np.ndarray | None = None
+        self.episode_return = 0.0
+        self.episode_length = 0
+        self.recent_returns: deque[float] = deque(maxlen=history)
+        self.completed_episodes = 0
+
+    def reset(self) -> np.ndarray:
+        """Start a new episode (also used to cut the running one, e.g. on resume or at a round start)."""
+        obs, _ = self.env.reset(seed=episode_seed(self.seed, self.episodes_started))
+        self.episodes_started += 1
+        self.obs = np.asarray(obs, dtype=np.float32)
+        self.episode_return, self.episode_length = 0.0, 0
+        return self.obs
+
+    def current_obs(self) -> np.ndarray:
+        return self.reset() if self.obs is None else self.obs
+
+    def step(self, action: np.ndarray) -> Transition:
+        """Apply a policy-range action; the next call starts a new episode if this one ended."""
+        obs = self.current_obs()
+        next_obs, reward, terminated, truncated, _ = self.env.step(self.scaler.to_env(action))
+        next_obs = np.asarray(next_obs, dtype=np.float32)
+        self.episode_return += float(reward)
+        self.episode_length += 1
+        transition = Transition(obs, np.asarray(action, dtype=np.float32), float(reward), next_obs,
+                                bool(terminated), bool(truncated))
+        if terminated or truncated:
+            self.recent_returns.append(self.episode_return)
+            self.completed_episodes += 1
+            self.obs = None
+        else:
+            self.obs = next_obs
+        return transition
+
+    def state_dict(self) -> dict:
+        return {"episodes_started": self.episodes_started, "completed_episodes": self.completed_episodes,
+                "recent_returns": list(self.recent_returns)}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore the counters. The running episode cannot be restored (simulators do not save their
+        state), so the next step starts a fresh episode; the cut transition was stored as non-terminal."""
+        self.episodes_started = int(state["episodes_started"])
+        self.completed_episodes = int(state["completed_episodes"])
+        self.recent_returns = deque(state["recent_returns"], maxlen=self.recent_returns.maxlen)
+        self.obs = None

@@ -1,0 +1,53 @@
+"""Small neural-network helpers shared by the algorithms: activations, MLPs, initialisation, counting."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Literal
+
+from torch import nn
+
+Activation = Literal["hardswish", "relu"]
+InitScheme = Literal["orthogonal", "normal", "default"]
+
+
+def make_activation(name: Activation) -> nn.Module:
+    """Hard-swish (Section VI-A) or ReLU (levels L1-L3 of Table II)."""
+    if name == "hardswish":
+        return nn.Hardswish()
+    if name == "relu":
+        return nn.ReLU()
+    raise ValueError(f"unknown activation {name!r}; expected 'hardswish' or 'relu'")
+
+
+def mlp(sizes: Iterable[int], activation: Activation, *, activate_last: bool = False) -> nn.Sequential:
+    """Linear layers of the given widths with an activation between them (and after the last if asked)."""
+    widths = list(sizes)
+    layers: list[nn.Module] = []
+    for i, (n_in, n_out) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
+        layers.append(nn.Linear(n_in, n_out))
+        if i < len(widths) - 2 or activate_last:
+            layers.append(make_activation(activation))
+    return nn.Sequential(*layers)
+
+
+def init_linear(layer: nn.Linear, scheme: InitScheme, gain: float = 1.0) -> None:
+    """Initialise one linear layer.
+
+    ``orthogonal``: orthogonal weights scaled by ``gain``, zero bias (the authors' public code).
+    ``normal``: every weight and bias drawn from N(0, 1), the literal reading of the paper's Appendix B.
+    ``default``: PyTorch's own initialisation, left untouched.
+    """
+    if scheme == "orthogonal":
+        nn.init.orthogonal_(layer.weight, gain=gain)
+        nn.init.zeros_(layer.bias)
+    elif scheme == "normal":
+        nn.init.normal_(layer.weight, 0.0, 1.0)
+        nn.init.normal_(layer.bias, 0.0, 1.0)
+    elif scheme != "default":
+        raise ValueError(f"unknown init scheme {scheme!r}")
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Number of trainable parameters (the quantity of the paper's Table V)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)

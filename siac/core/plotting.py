@@ -1,0 +1,178 @@
+"""Learning-curve figures from evaluation CSVs.
+
+An evaluation CSV has the header ``env_steps,mean_return,std_return,n_episodes,wall_time_s`` and one row
+per evaluation. Figures are drawn with matplotlib's object-oriented API on a :class:`Figure` of its own
+(rendered by Agg), so this module neither needs a display nor changes pyplot's global backend.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+__all__ = ["EVALUATION_COLUMNS", "plot_learning_curve", "plot_runs", "read_evaluations"]
+
+EVALUATION_COLUMNS: tuple[str, ...] = ("env_steps", "mean_return", "std_return", "n_episodes", "wall_time_s")
+_INT_COLUMNS = {"env_steps", "n_episodes"}
+
+X_LABEL = "environment samplings"
+Y_LABEL = "mean evaluation return"
+
+
+def read_evaluations(path: Path) -> dict[str, np.ndarray]:
+    """Read an evaluation CSV into one array per column.
+
+    ``env_steps`` and ``n_episodes`` are int64, the other columns float64. Extra columns are ignored.
+
+    Raises:
+        ValueError: The file is empty, lacks one of :data:`EVALUATION_COLUMNS`, or has a malformed row.
+    """
+    path = Path(path)
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            raise ValueError(f"{path}: empty file, expected header {','.join(EVALUATION_COLUMNS)}")
+        header = [h.strip() for h in header]
+        missing = [c for c in EVALUATION_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(
+                f"{path}: not an evaluation CSV: header {','.join(header)!r} lacks column(s) "
+                f"{', '.join(missing)}; expected {','.join(EVALUATION_COLUMNS)}"
+            )
+        index = {c: header.index(c) for c in EVALUATION_COLUMNS}
+        values: dict[str, list[float]] = {c: [] for c in EVALUATION_COLUMNS}
+        for lineno, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                continue
+            try:
+                for c, i in index.items():
+                    values[c].append(float(row[i]))
+            except (IndexError, ValueError) as ex:
+                raise ValueError(f"{path}:{lineno}: malformed row {row!r}: {ex}") from ex
+    return {c: np.asarray(v, dtype=np.int64 if c in _INT_COLUMNS else np.float64) for c, v in values.items()}
+
+
+def _new_figure() -> tuple[Figure, Axes]:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.5), dpi=120, layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def _finish(fig: Figure, ax: Axes, out_png: Path, title: str, target: float | None) -> Path:
+    if target is not None:
+        ax.axhline(target, color="black", linestyle="--", linewidth=1.0, label=f"target {target:g}")
+    ax.set_title(title)
+    ax.set_xlabel(X_LABEL)
+    ax.set_ylabel(Y_LABEL)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, format="png")
+    return out_png
+
+
+def _mark_first_reach(
+    ax: Axes, steps: np.ndarray, mean: np.ndarray, target: float, color: str, prefix: str = ""
+) -> None:
+    """Mark the first point where ``mean`` reaches ``target``, if any."""
+    reached = np.flatnonzero(mean >= target)
+    if reached.size == 0:
+        return
+    i = int(reached[0])
+    ax.plot(
+        [steps[i]],
+        [mean[i]],
+        marker="*",
+        markersize=14,
+        color=color,
+        markeredgecolor="black",
+        linestyle="none",
+        label=f"{prefix}target first reached at {int(steps[i]):,}",
+        zorder=5,
+    )
+
+
+def plot_learning_curve(
+    evaluations_csv: Path, out_png: Path, *, title: str, target: float | None = None
+) -> Path:
+    """Plot mean evaluation return (with a ±std band) against environment samplings of one run.
+
+    A dashed horizontal line marks ``target`` and a star the first evaluation that reached it.
+
+    Returns:
+        ``out_png``.
+
+    Raises:
+        ValueError: The CSV is not an evaluation CSV or has no rows.
+    """
+    data = read_evaluations(evaluations_csv)
+    steps, mean, std = data["env_steps"], data["mean_return"], data["std_return"]
+    if steps.size == 0:
+        raise ValueError(f"{evaluations_csv}: no evaluations to plot")
+    fig, ax = _new_figure()
+    color = "C0"
+    ax.plot(
+        steps, mean, color=color, marker="o" if steps.size < 30 else None, markersize=3, label="mean return"
+    )
+    ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.25, linewidth=0, label="± std")
+    if target is not None:
+        _mark_first_reach(ax, steps, mean, target, color)
+    return _finish(fig, ax, out_png, title, target)
+
+
+def _group_curve(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and std across runs on the union of their steps, up to the shortest run."""
+    curves = []
+    for p in paths:
+        data = read_evaluations(p)
+        order = np.argsort(data["env_steps"], kind="stable")
+        steps, mean = data["env_steps"][order].astype(np.float64), data["mean_return"][order]
+        if steps.size == 0:
+            raise ValueError(f"{p}: no evaluations to plot")
+        curves.append((steps, mean))
+    lo = max(s[0] for s, _ in curves)
+    hi = min(s[-1] for s, _ in curves)
+    grid = np.unique(np.concatenate([s for s, _ in curves]))
+    grid = grid[(grid >= lo) & (grid <= hi)]
+    if grid.size == 0:  # runs do not overlap
+        raise ValueError(f"runs {', '.join(str(p) for p in paths)} have no environment steps in common")
+    values = np.stack([np.interp(grid, s, m) for s, m in curves])
+    return grid, values.mean(axis=0), values.std(axis=0)
+
+
+def plot_runs(runs: dict[str, list[Path]], out_png: Path, *, title: str, target: float | None = None) -> Path:
+    """Plot several labelled groups of runs (e.g. algorithm -> per-seed evaluation CSVs).
+
+    Each group is drawn as its mean across runs with a band of one std across runs, on the union of the
+    runs' evaluation steps, interpolated linearly and cut to the steps all runs of the group cover.
+
+    Returns:
+        ``out_png``.
+
+    Raises:
+        ValueError: No groups, a group without runs, a CSV that is not an evaluation CSV, or runs of a
+            group that share no steps.
+    """
+    if not runs:
+        raise ValueError("plot_runs needs at least one group of runs")
+    fig, ax = _new_figure()
+    for k, (label, paths) in enumerate(runs.items()):
+        if not paths:
+            raise ValueError(f"group {label!r} has no runs")
+        grid, mean, std = _group_curve(list(paths))
+        color = f"C{k % 10}"
+        ax.plot(grid, mean, color=color, label=f"{label} (n={len(paths)})")
+        ax.fill_between(grid, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+        if target is not None:
+            _mark_first_reach(ax, grid, mean, target, color, prefix=f"{label}: ")
+    return _finish(fig, ax, out_png, title, target)
