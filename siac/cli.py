@@ -65,7 +65,7 @@ class TrainCommand:
 class EvalCommand:
     """Evaluate a saved agent with deterministic actions; optionally record a video of one episode."""
 
-    path: Path
+    path: tyro.conf.Positional[Path]
     """A run directory (its checkpoints/last.pt is used) or a checkpoint file."""
     episodes: int = 10
     """Number of evaluation episodes."""

@@ -156,7 +156,8 @@ class SIAC:
             net, lr=cfg.lr, shared_lr_scale=cfg.shared_lr_scale, initial_alpha=cfg.initial_alpha,
             hp=UpdateHyper(gamma=cfg.gamma, tau=cfg.tau, polyak=cfg.polyak,
                            target_entropy=cfg.resolved_target_entropy(self.act_dim),
-                           actor_q_source=cfg.actor_q_source),
+                           actor_q_source=cfg.actor_q_source,
+                           reliability_override=cfg.reliability_override),
         )
         # phi* of Algorithm 1: the parameters that produced the best exploration reward so far.
         self.best_params = {k: v.clone() for k, v in net.state_dict().items()}

@@ -74,6 +74,9 @@ class SIACConfig:
     """Lower clamp of the policy's log standard deviation."""
     log_std_max: float = 2.0
     """Upper clamp of the policy's log standard deviation."""
+    reliability_override: float | None = None
+    """Fix lambda to this value instead of exp(-L-bar^2) (for controls such as lambda = 0; the paper adapts
+    it). L-bar is still tracked and logged."""
     reward_scale: float = 1.0
     """Multiply rewards by this before storing them (the paper uses 1). The smooth-L1 critic loss, and so
     lambda, depends on the reward scale: lower it if lambda stays near 0."""
@@ -98,6 +101,8 @@ class SIACConfig:
             (0.0 < self.kappa <= 1.0, f"kappa must be in (0, 1], got {self.kappa}"),
             (self.warmup_steps >= 1, f"warmup_steps must be >= 1, got {self.warmup_steps}"),
             (self.initial_alpha > 0.0, f"initial_alpha must be positive, got {self.initial_alpha}"),
+            (self.reliability_override is None or 0.0 <= self.reliability_override <= 1.0,
+             f"reliability_override must be in [0, 1], got {self.reliability_override}"),
             (self.reward_scale > 0.0 and math.isfinite(self.reward_scale),
              f"reward_scale must be positive, got {self.reward_scale}"),
             (self.log_std_min < self.log_std_max, "log_std_min must be below log_std_max"),

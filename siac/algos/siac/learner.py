@@ -42,6 +42,7 @@ class UpdateHyper:
     polyak: float
     target_entropy: float
     actor_q_source: Literal["online-detached", "target"] = "online-detached"
+    reliability_override: float | None = None  # a fixed lambda, for controls
 
 
 #: The terms of one update: critic loss L ("critic"), actor objective J ("actor"), the temperature loss,
@@ -83,6 +84,8 @@ def compute_loss_terms(
     q1, q2 = functional_call(net, params, ("q_from_code", state_code, batch.action))
     loss = critic_loss(q1, q2, target)
     new_average, reliability = reliability_update(loss_average, loss.detach(), hp.tau)
+    if hp.reliability_override is not None:
+        reliability = torch.full_like(reliability, hp.reliability_override)
 
     mean, log_std = functional_call(net, params, ("policy_from_code", state_code))
     action, log_prob = tanh_gaussian_sample(mean, log_std, noise_pi)
@@ -90,8 +93,9 @@ def compute_loss_terms(
         frozen = {name: value.detach() for name, value in params.items()}
         q1_pi, q2_pi = functional_call(net, frozen, ("q_from_code", state_code.detach(), action))
     else:
-        target_code = functional_call(net, target_params, ("encode_state", batch.obs)).detach()
-        q1_pi, q2_pi = functional_call(net, target_params, ("q_from_code", target_code, action))
+        frozen = {name: value.detach() for name, value in target_params.items()}
+        target_code = functional_call(net, frozen, ("encode_state", batch.obs))
+        q1_pi, q2_pi = functional_call(net, frozen, ("q_from_code", target_code, action))
     objective = actor_objective(q1_pi, q2_pi, log_prob, alpha)
     alpha_loss = temperature_loss(log_alpha, log_prob.detach(), hp.target_entropy)
     return {"critic": loss, "actor": objective, "temperature": alpha_loss, "reliability": reliability,
@@ -169,6 +173,8 @@ class SIACLearner:
 
     @property
     def reliability(self) -> float:
+        if self.hp.reliability_override is not None:
+            return self.hp.reliability_override
         return math.exp(-float(self.state.loss_average) ** 2)
 
     def update(self, batch: Batch, noise_next: torch.Tensor, noise_pi: torch.Tensor) -> LossTerms:

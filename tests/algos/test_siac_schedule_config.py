@@ -1,0 +1,61 @@
+import math
+
+import pytest
+
+from siac.algos.siac.config import PRESETS, SIACConfig, preset
+from siac.algos.siac.schedule import growth_schedule
+from siac.core.errors import ConfigError
+
+
+def test_growth_schedule_hand_values():
+    m = 2**20
+    assert growth_schedule(0, m, 1000, 128) == (1.0, 1000, 128)
+    assert growth_schedule(m // 2, m, 1000, 128) == (1.5, 1500, 192)
+    assert growth_schedule(m, m, 1000, 128) == (2.0, 2000, 256)
+    rho, k, n = growth_schedule(300_000, m, 1000, 128)
+    assert rho == pytest.approx(1 + 300_000 / m) and k == 1286 and n == 164
+    assert growth_schedule(m, m, 1000, 128, enabled=False) == (1.0, 1000, 128)
+    with pytest.raises(ValueError):
+        growth_schedule(m + 1, m, 1000, 128)
+
+
+def test_paper_preset_holds_table_iii():
+    cfg = preset("l5-no-mixed")
+    assert (cfg.gamma, cfg.tau, cfg.lr, cfg.buffer_size, cfg.batch_size, cfg.iterations, cfg.round_steps,
+            cfg.width, cfg.polyak, cfg.kappa) == (0.99, 0.5, 1e-4, 2**20, 128, 1000, 1000, 256, 5e-4, 5e-3)
+    assert cfg.shared_lr_scale == 0.5 and cfg.warmup_steps == 1024
+    assert cfg.resolved_target_entropy(4) == pytest.approx(math.log(4))
+    assert SIACConfig(target_entropy="neg-dim").resolved_target_entropy(4) == -4.0
+    assert SIACConfig(target_entropy=0.5).resolved_target_entropy(4) == 0.5
+
+
+def test_levels_are_cumulative():
+    assert PRESETS["l1"]["internal"] == "mlp" and PRESETS["l2"]["internal"] == "densenet"
+    assert PRESETS["l3"]["mixed_exploration"] and not PRESETS["l2"]["mixed_exploration"]
+    assert PRESETS["l4"]["activation"] == "hardswish" and PRESETS["l3"]["activation"] == "relu"
+    assert PRESETS["l5"]["batch_growth"] and not PRESETS["l4"]["batch_growth"]
+    assert {k: v for k, v in PRESETS["l5-no-mixed"].items() if k != "mixed_exploration"} == {
+        k: v for k, v in PRESETS["l5"].items() if k != "mixed_exploration"}
+
+
+@pytest.mark.parametrize("name", ["l3", "l4", "l5"])
+def test_mixed_levels_are_a_clear_error_for_now(name):
+    with pytest.raises(ConfigError, match="mixed on-off"):
+        preset(name).validate()
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (dict(width=0), "width"), (dict(tau=1.0), "tau"), (dict(tau=0.0), "tau"), (dict(lr=-1.0), "lr"),
+    (dict(buffer_size=100, batch_size=128), "buffer_size"), (dict(gamma=1.5), "gamma"),
+    (dict(polyak=0.0), "polyak"), (dict(reward_scale=0.0), "reward_scale"),
+])
+def test_nonsense_hyperparameters_are_refused(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        SIACConfig(**overrides).validate()
+
+
+def test_unknown_preset_and_unknown_fields():
+    with pytest.raises(ConfigError, match="unknown preset"):
+        preset("l9")
+    with pytest.raises(ConfigError, match="unknown SIAC config fields"):
+        SIACConfig.from_dict({"bogus": 1})
