@@ -1,0 +1,1 @@
+"""Benchmark tooling: metrics over seeds, summaries of run directories, comparison figures."""
