@@ -56,3 +56,17 @@ def load_checkpoint(path: str | Path, *, algo: str | None = None) -> dict[str, A
     if algo is not None and document.get("algo") != algo:
         raise CheckpointError(f"{path} holds a {document.get('algo')!r} agent, not {algo!r}")
     return document
+
+
+def encode_numpy_rng_state(state: dict) -> dict:
+    """A numpy bit generator's state in a form ``weights_only`` loading accepts (its 128-bit integers as
+    strings)."""
+    return {k: encode_numpy_rng_state(v) if isinstance(v, dict) else (str(v) if isinstance(v, int) else v)
+            for k, v in state.items()}
+
+
+def decode_numpy_rng_state(state: dict) -> dict:
+    """Inverse of :func:`encode_numpy_rng_state`."""
+    return {k: decode_numpy_rng_state(v) if isinstance(v, dict)
+            else (int(v) if isinstance(v, str) and v.isdigit() else v)
+            for k, v in state.items()}

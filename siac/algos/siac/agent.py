@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import signal
 import subprocess
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,11 +30,12 @@ import numpy as np
 import torch
 
 from siac.core.buffer import ReplayBuffer
-from siac.core.checkpoint import load_checkpoint, save_checkpoint
+from siac.core.checkpoint import decode_numpy_rng_state, encode_numpy_rng_state, load_checkpoint, save_checkpoint
 from siac.core.distributions import tanh_gaussian_sample
 from siac.core.envs import TaskSpec, check_spaces, make_env, resolve_task
 from siac.core.errors import CheckpointError, ConfigError, NonFiniteLossError
 from siac.core.evaluation import EvalResult, Evaluator
+from siac.core.interrupt import GracefulInterrupt, Interrupted
 from siac.core.loop import ActionScaler, EnvRunner
 from siac.core.nn import count_parameters
 from siac.core.progress import ProgressBar, TensorBoardLog
@@ -171,7 +170,7 @@ class SIAC:
         self.loop = LoopState(next_eval_at=self.eval_every)
         self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
         self._evaluator: Evaluator | None = None
-        self._interrupt = threading.Event()
+        self._interrupt = GracefulInterrupt()
         self.last_eval: EvalResult | None = None
         self.evaluations: list[dict[str, float]] = []
         self.last_terms: dict[str, float] = {}
@@ -256,55 +255,39 @@ class SIAC:
                             if self.tensorboard and self.run_dir else None)
         bar = ProgressBar(total_steps, self.loop.env_steps, self.progress_enabled, desc=self.task.name)
         self._bar, self._tb = bar, tb
-        previous_handler = self._install_interrupt_handler()
         started = time.perf_counter()
         wall_at_start = self.loop.wall_time_s
         self._round_clock = (time.perf_counter(), self.loop.env_steps, self.loop.updates)
         try:
-            while self.loop.env_steps < total_steps or self.loop.phase == "update":
-                self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
-                if self.loop.phase == "warmup":
-                    self._warmup(total_steps)
-                elif self.loop.phase == "explore":
-                    self._explore(total_steps)
-                else:
-                    self._update_phase()
-            self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
-            if self.loop.last_eval_at != self.loop.env_steps:
-                self._evaluate_and_log()
-            self._checkpoint()
-            self._finish()
-        except _Interrupted:
+            with self._interrupt:
+                self._run(total_steps, wall_at_start, started)
+        except Interrupted:
             self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
             path = self._checkpoint()
             self._finish()
             raise TrainingInterrupted(path) from None
         finally:
-            self._restore_interrupt_handler(previous_handler)
             bar.close()
             tb.close()
         return self
 
+    def _run(self, total_steps: int, wall_at_start: float, started: float) -> None:
+        while self.loop.env_steps < total_steps or self.loop.phase == "update":
+            self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
+            if self.loop.phase == "warmup":
+                self._warmup(total_steps)
+            elif self.loop.phase == "explore":
+                self._explore(total_steps)
+            else:
+                self._update_phase()
+        self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
+        if self.loop.last_eval_at != self.loop.env_steps:
+            self._evaluate_and_log()
+        self._checkpoint()
+        self._finish()
+
     def _check_interrupt(self) -> None:
-        if self._interrupt.is_set():
-            self._interrupt.clear()
-            raise _Interrupted
-
-    def _install_interrupt_handler(self):
-        if threading.current_thread() is not threading.main_thread():
-            return None
-
-        def handler(signum, frame):
-            if self._interrupt.is_set():  # a second Ctrl-C: stop at once
-                raise KeyboardInterrupt
-            self._interrupt.set()
-
-        return signal.signal(signal.SIGINT, handler)
-
-    @staticmethod
-    def _restore_interrupt_handler(previous) -> None:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        self._interrupt.check()
 
     def _store(self, transition) -> None:
         self.buffer.add(transition.obs, transition.action, transition.reward * self.config.reward_scale,
@@ -487,7 +470,7 @@ class SIAC:
             "evaluations": self.evaluations,
             "rng": {
                 "act": self.act_generator.get_state(), "update": self.update_generator.get_state(),
-                "warmup": _encode_numpy_state(self.warmup_rng.bit_generator.state),
+                "warmup": encode_numpy_rng_state(self.warmup_rng.bit_generator.state),
             },
         }
         if include_buffer:
@@ -511,7 +494,7 @@ class SIAC:
             self.evaluations = list(state["evaluations"])
             self.act_generator.set_state(state["rng"]["act"])
             self.update_generator.set_state(state["rng"]["update"])
-            self.warmup_rng.bit_generator.state = _decode_numpy_state(state["rng"]["warmup"])
+            self.warmup_rng.bit_generator.state = decode_numpy_rng_state(state["rng"]["warmup"])
             if buffer and "buffer" in state:
                 self.buffer.load_state_dict(state["buffer"])
             if self.loop.phase == "update":
@@ -543,21 +526,6 @@ class SIAC:
         if self._evaluator is not None:
             self._evaluator.close()
         self.env.close()
-
-
-class _Interrupted(Exception):
-    """Internal: Ctrl-C was seen between two steps or updates."""
-
-
-def _encode_numpy_state(state: dict) -> dict:
-    # weights_only checkpoints hold plain containers; PCG64's 128-bit integers go in as strings.
-    return {k: _encode_numpy_state(v) if isinstance(v, dict) else (str(v) if isinstance(v, int) else v)
-            for k, v in state.items()}
-
-
-def _decode_numpy_state(state: dict) -> dict:
-    return {k: _decode_numpy_state(v) if isinstance(v, dict) else (int(v) if isinstance(v, str) and v.isdigit() else v)
-            for k, v in state.items()}
 
 
 __all__ = ["SIAC", "TrainingInterrupted", "LoopState"]
