@@ -43,6 +43,13 @@ class CsvLog:
         if not path.exists() or path.stat().st_size == 0:
             with path.open("w", newline="") as handle:
                 csv.writer(handle).writerow(fields)
+            return
+        with path.open(newline="") as handle:
+            header = next(csv.reader(handle), [])
+        if header != fields:
+            # A run resumed by a newer version logs other columns: rewrite the old rows under the new
+            # header (columns that no longer exist are dropped, new ones are blank for old rows).
+            self._rewrite(self.rows())
 
     def append(self, row: dict[str, Any]) -> None:
         with self.path.open("a", newline="") as handle:
@@ -54,11 +61,15 @@ class CsvLog:
 
     def truncate_after(self, env_steps: int) -> None:
         """Drop rows logged after ``env_steps`` (work redone after resuming from a checkpoint)."""
-        kept = [r for r in self.rows() if int(float(r["env_steps"])) <= env_steps]
-        with self.path.open("w", newline="") as handle:
+        self._rewrite([r for r in self.rows() if int(float(r["env_steps"])) <= env_steps])
+
+    def _rewrite(self, rows: list[dict[str, str]]) -> None:
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        with tmp.open("w", newline="") as handle:
             writer = csv.DictWriter(handle, self.fields, extrasaction="ignore")
             writer.writeheader()
-            writer.writerows(kept)
+            writer.writerows(rows)
+        os.replace(tmp, self.path)
 
 
 class RunDirectory:
