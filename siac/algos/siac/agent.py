@@ -48,7 +48,8 @@ from .schedule import growth_schedule
 
 ALGO = "siac"
 PROGRESS_FIELDS = [
-    "env_steps", "updates", "rounds", "critic_loss", "actor_objective", "reliability", "loss_average",
+    "env_steps", "updates", "rounds", "critic_loss", "actor_objective", "reliability", "reliability_mean",
+    "loss_average",
     "alpha", "entropy", "q_mean", "batch_size", "iterations", "rho", "round_reward", "exploration_reward",
     "best_exploration_reward", "train_episode_return", "steps_per_s", "updates_per_s", "wall_time_s",
 ]
@@ -391,7 +392,8 @@ class SIAC:
         row = {
             "env_steps": loop.env_steps, "updates": loop.updates, "rounds": loop.rounds,
             "critic_loss": means.get("critic"), "actor_objective": means.get("actor"),
-            "reliability": reliability, "loss_average": float(self.learner.state.loss_average),
+            "reliability": reliability, "reliability_mean": means.get("reliability"),
+            "loss_average": float(self.learner.state.loss_average),
             "alpha": self.learner.alpha, "entropy": means.get("entropy"), "q_mean": means.get("q"),
             "batch_size": loop.batch_size, "iterations": loop.iterations, "rho": loop.rho,
             "round_reward": loop.round_reward_sum / max(loop.round_length, 1),
