@@ -40,7 +40,8 @@ def assert_same_state(a: SIAC, b: SIAC) -> None:
         assert torch.equal(v, b.learner.target_net.state_dict()[k]), k
     import dataclasses
 
-    assert dataclasses.replace(a.loop, wall_time_s=0.0) == dataclasses.replace(b.loop, wall_time_s=0.0)
+    assert a.loop == b.loop
+    assert dataclasses.replace(a.clock, wall_time_s=0.0) == dataclasses.replace(b.clock, wall_time_s=0.0)
     assert torch.equal(a.learner.state.loss_average, b.learner.state.loss_average)
     assert torch.equal(a.learner.state.log_alpha, b.learner.state.log_alpha)
     n = len(a.buffer)

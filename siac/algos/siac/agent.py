@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import subprocess
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,11 +33,10 @@ from siac.core.distributions import tanh_gaussian_sample
 from siac.core.envs import TaskSpec, check_spaces, make_env, resolve_task
 from siac.core.errors import CheckpointError, ConfigError, NonFiniteLossError
 from siac.core.evaluation import EvalResult, Evaluator
-from siac.core.interrupt import GracefulInterrupt, Interrupted
 from siac.core.loop import ActionScaler, EnvRunner
 from siac.core.nn import count_parameters
-from siac.core.progress import ProgressBar, TensorBoardLog
-from siac.core.rundir import RunDirectory, sample_complexity
+from siac.core.rundir import RunDirectory
+from siac.core.session import RunClock, TrainingInterrupted, TrainingSession, summarise
 
 from .config import SIACConfig
 from .learner import SIACLearner, UpdateHyper
@@ -53,14 +50,6 @@ PROGRESS_FIELDS = [
     "alpha", "entropy", "q_mean", "batch_size", "iterations", "rho", "round_reward", "exploration_reward",
     "best_exploration_reward", "train_episode_return", "steps_per_s", "updates_per_s", "wall_time_s",
 ]
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """Raised by :meth:`SIAC.learn` after Ctrl-C, once the checkpoint is written."""
-
-    def __init__(self, checkpoint: Path | None):
-        super().__init__(f"interrupted; checkpoint saved to {checkpoint}" if checkpoint else "interrupted")
-        self.checkpoint = checkpoint
 
 
 @dataclass
@@ -81,20 +70,7 @@ class LoopState:
     rho: float = 1.0
     exploration_reward: float = 0.0  # R, Algorithm 1 line 18
     best_exploration_reward: float = 0.0  # R*
-    next_eval_at: int = 0
-    last_eval_at: int = -1
-    last_checkpoint_at: int = 0
     low_reliability_rounds: int = 0
-    wall_time_s: float = 0.0
-
-
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() or None if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def _task_from(env: str | TaskSpec | gym.Env, target_return: float | None) -> TaskSpec:
@@ -113,6 +89,8 @@ def _task_from(env: str | TaskSpec | gym.Env, target_return: float | None) -> Ta
 
 class SIAC:
     """A SIAC agent on one Box-action environment."""
+
+    algo = ALGO
 
     def __init__(
         self,
@@ -168,11 +146,10 @@ class SIAC:
         self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
         self.warmup_rng = np.random.default_rng(warmup_seed)
         self.eval_seed = int(np.random.SeedSequence([self.seed, 7919]).generate_state(1)[0]) % 2**31
-        self.loop = LoopState(next_eval_at=self.eval_every)
+        self.loop = LoopState()
+        self.clock = RunClock(next_eval_at=self.eval_every)
         self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
         self._evaluator: Evaluator | None = None
-        self._interrupt = GracefulInterrupt()
-        self.last_eval: EvalResult | None = None
         self.evaluations: list[dict[str, float]] = []
         self.last_terms: dict[str, float] = {}
 
@@ -235,6 +212,11 @@ class SIAC:
         return self._evaluator.evaluate(lambda o: self.predict(o, deterministic=True))
 
     # -- training ----------------------------------------------------------------------------------
+    @property
+    def env_steps(self) -> int:
+        """Environment samplings so far: warm-up included, evaluation excluded."""
+        return self.loop.env_steps
+
     def learn(self, total_steps: int) -> SIAC:
         """Train until ``total_steps`` environment samplings (warm-up included) have been taken.
 
@@ -242,58 +224,22 @@ class SIAC:
         """
         if total_steps < 1:
             raise ConfigError(f"total_steps must be >= 1, got {total_steps}")
-        if self.run_dir is not None:
-            resumable = self.run_dir.prepare(self.run_config(total_steps))
-            if resumable and self.loop.env_steps == 0:
-                self._restore(load_checkpoint(self.run_dir.checkpoint_path, algo=ALGO), buffer=True)
-            self._evaluations_log = self.run_dir.evaluations()
-            self._progress_log = self.run_dir.progress(PROGRESS_FIELDS)
-            # Rows logged after the checkpoint belong to work that is about to be redone.
-            self._evaluations_log.truncate_after(self.loop.env_steps)
-            self._progress_log.truncate_after(self.loop.env_steps)
-            self.evaluations = [{k: float(v) for k, v in r.items()} for r in self._evaluations_log.rows()]
-        tb = TensorBoardLog(str(self.run_dir.path / "tensorboard")
-                            if self.tensorboard and self.run_dir else None)
-        bar = ProgressBar(total_steps, self.loop.env_steps, self.progress_enabled, desc=self.task.name)
-        self._bar, self._tb = bar, tb
-        started = time.perf_counter()
-        wall_at_start = self.loop.wall_time_s
-        self._round_clock = (time.perf_counter(), self.loop.env_steps, self.loop.updates)
-        try:
-            with self._interrupt:
-                self._run(total_steps, wall_at_start, started)
-        except Interrupted:
-            self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
-            path = self._checkpoint()
-            self._finish()
-            raise TrainingInterrupted(path) from None
-        finally:
-            bar.close()
-            tb.close()
+        with TrainingSession(self, total_steps, PROGRESS_FIELDS) as session:
+            self._session = session
+            while self.loop.env_steps < total_steps or self.loop.phase == "update":
+                if self.loop.phase == "warmup":
+                    self._warmup(total_steps)
+                elif self.loop.phase == "explore":
+                    self._explore(total_steps)
+                else:
+                    self._update_phase()
         return self
-
-    def _run(self, total_steps: int, wall_at_start: float, started: float) -> None:
-        while self.loop.env_steps < total_steps or self.loop.phase == "update":
-            self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
-            if self.loop.phase == "warmup":
-                self._warmup(total_steps)
-            elif self.loop.phase == "explore":
-                self._explore(total_steps)
-            else:
-                self._update_phase()
-        self.loop.wall_time_s = wall_at_start + time.perf_counter() - started
-        if self.loop.last_eval_at != self.loop.env_steps:
-            self._evaluate_and_log()
-        self._checkpoint()
-        self._finish()
-
-    def _check_interrupt(self) -> None:
-        self._interrupt.check()
 
     def _store(self, transition) -> None:
         self.buffer.add(transition.obs, transition.action, transition.reward * self.config.reward_scale,
                         transition.next_obs, transition.terminated)
         self.loop.env_steps += 1
+        self._session.advance(1)
 
     def _warmup(self, total_steps: int) -> None:
         """Appendix A / Algorithm 1 line 4: uniform random actions fill the buffer and initialise R, R*."""
@@ -301,10 +247,8 @@ class SIAC:
         while loop.env_steps < min(cfg.warmup_steps, total_steps):
             action = self.warmup_rng.uniform(-1.0, 1.0, size=self.act_dim).astype(np.float32)
             transition = self.runner.step(action)
-            self._store(transition)
             loop.warmup_reward_sum += transition.reward
-            self._bar.advance(1)
-            self._check_interrupt()
+            self._store(transition)
         if loop.env_steps >= cfg.warmup_steps:
             loop.exploration_reward = loop.best_exploration_reward = loop.warmup_reward_sum / cfg.warmup_steps
             loop.phase = "explore"
@@ -322,11 +266,9 @@ class SIAC:
             if not np.all(np.isfinite(action)):
                 raise NonFiniteLossError(f"the policy produced a non-finite action at env step {loop.env_steps}")
             transition = self.runner.step(action)
-            self._store(transition)
             loop.round_reward_sum += transition.reward
             loop.round_step += 1
-            self._bar.advance(1)
-            self._check_interrupt()
+            self._store(transition)
         # Line 18: R <- kappa * (mean per-step reward of this round) + (1 - kappa) * R.
         round_mean = loop.round_reward_sum / max(loop.round_length, 1)
         loop.exploration_reward = cfg.kappa * round_mean + (1.0 - cfg.kappa) * loop.exploration_reward
@@ -358,11 +300,11 @@ class SIAC:
             sums["entropy"] = sums.get("entropy", 0.0) - terms["log_prob"].mean()
             loop.round_update += 1
             loop.updates += 1
-            self._check_interrupt()
+            self._session.check_interrupt()
         self._end_round()
 
     def _end_round(self) -> None:
-        loop, cfg = self.loop, self.config
+        loop, cfg, session = self.loop, self.config, self._session
         count = max(loop.round_update, 1)
         means = {k: float(v) / count for k, v in self._round_sums.items()} if loop.round_update else {}
         self._round_sums = {}
@@ -375,18 +317,16 @@ class SIAC:
                 f"alpha={self.learner.alpha:.3g}. The last good checkpoint is kept."
             )
         reliability = self.learner.reliability
-        loop.low_reliability_rounds = loop.low_reliability_rounds + 1 if reliability < cfg.lambda_warn_threshold else 0
+        low = reliability < cfg.lambda_warn_threshold
+        loop.low_reliability_rounds = loop.low_reliability_rounds + 1 if low else 0
         if loop.low_reliability_rounds == cfg.lambda_warn_rounds:
-            self._bar.write(
+            session.write(
                 f"warning: the critic reliability lambda has stayed below {cfg.lambda_warn_threshold} for "
-                f"{cfg.lambda_warn_rounds} rounds (L-bar = {float(self.learner.state.loss_average):.3g}), so the "
-                "actor is barely being trained. The smooth-L1 critic loss scales with the rewards: try a "
+                f"{cfg.lambda_warn_rounds} rounds (L-bar = {float(self.learner.state.loss_average):.3g}), so "
+                "the actor is barely being trained. The smooth-L1 critic loss scales with the rewards: try a "
                 "smaller --reward-scale (see docs/usage.md, 'When lambda stays near 0')."
             )
-        now = time.perf_counter()
-        t0, steps0, updates0 = self._round_clock
-        elapsed = max(now - t0, 1e-9)
-        self._round_clock = (now, loop.env_steps, loop.updates)
+        elapsed, steps = session.round_rate()
         recent = list(self.runner.recent_returns)[-10:]
         self.last_terms = means
         row = {
@@ -400,61 +340,17 @@ class SIAC:
             "exploration_reward": loop.exploration_reward,
             "best_exploration_reward": loop.best_exploration_reward,
             "train_episode_return": float(np.mean(recent)) if recent else None,
-            "steps_per_s": (loop.env_steps - steps0) / elapsed, "updates_per_s": (loop.updates - updates0) / elapsed,
-            "wall_time_s": loop.wall_time_s,
+            "steps_per_s": steps / elapsed, "updates_per_s": loop.iterations / elapsed,
         }
-        if self.run_dir is not None:
-            self._progress_log.append(row)
-        self._tb.scalars(loop.env_steps, {k: v for k, v in row.items() if v is not None}, "train")
-        if loop.env_steps >= loop.next_eval_at:
-            self._evaluate_and_log()
-        self._bar.show(eval=None if self.last_eval is None else f"{self.last_eval.mean_return:.1f}",
-                       lam=f"{reliability:.3f}", alpha=f"{self.learner.alpha:.3f}")
-        if self.run_dir is not None and loop.env_steps - loop.last_checkpoint_at >= self.checkpoint_every:
-            self._checkpoint()
-
-    def _evaluate_and_log(self) -> None:
-        loop = self.loop
-        result = self.evaluate()
-        self.last_eval = result
-        loop.last_eval_at = loop.env_steps
-        while loop.next_eval_at <= loop.env_steps:
-            loop.next_eval_at += self.eval_every
-        row = {"env_steps": loop.env_steps, "mean_return": result.mean_return, "std_return": result.std_return,
-               "n_episodes": result.n_episodes, "wall_time_s": loop.wall_time_s}
-        self.evaluations.append(row)
-        if self.run_dir is not None:
-            self._evaluations_log.append(row)
-        self._tb.scalars(loop.env_steps, {"mean_return": result.mean_return}, "eval")
+        session.end_round(row, lam=f"{reliability:.3f}", alpha=f"{self.learner.alpha:.3f}")
 
     # -- persistence -------------------------------------------------------------------------------
-    def _checkpoint(self) -> Path | None:
-        if self.run_dir is None:
-            return None
-        self.loop.last_checkpoint_at = self.loop.env_steps
-        return self.save(self.run_dir.checkpoint_path, include_buffer=True)
+    def summary_extras(self) -> dict[str, Any]:
+        return {"updates": self.loop.updates}
 
     def summary(self) -> dict[str, Any]:
-        target = self.task.target_return
-        return {
-            "env_id": self.task.name, "algo": ALGO, "seed": self.seed, "target_return": target,
-            "sample_complexity": sample_complexity(self.evaluations, target),
-            "total_env_steps": self.loop.env_steps, "updates": self.loop.updates,
-            "trainable_params": self.trainable_params, "wall_time_s": round(self.loop.wall_time_s, 2),
-            "final_mean_return": self.evaluations[-1]["mean_return"] if self.evaluations else None,
-            "best_mean_return": max((e["mean_return"] for e in self.evaluations), default=None),
-            "commit": _git_commit(),
-        }
-
-    def _finish(self) -> None:
-        if self.run_dir is None:
-            return
-        self.run_dir.write_summary(self.summary())
-        if self.evaluations:
-            from siac.core.plotting import plot_learning_curve
-
-            plot_learning_curve(self.run_dir.path / "evaluations.csv", self.run_dir.curve_path,
-                                title=f"SIAC on {self.task.name} (seed {self.seed})", target=self.task.target_return)
+        """What summary.json holds: sample complexity to the target, totals, the commit."""
+        return summarise(self)
 
     def _state(self, include_buffer: bool) -> dict[str, Any]:
         state = {
@@ -468,6 +364,7 @@ class SIAC:
             "learner": self.learner.state_dict(),
             "best_params": self.best_params,
             "loop": dataclasses.asdict(self.loop),
+            "clock": dataclasses.asdict(self.clock),
             "runner": self.runner.state_dict(),
             "evaluations": self.evaluations,
             "rng": {
@@ -483,7 +380,8 @@ class SIAC:
         """Write the agent (and, for resuming training, the replay buffer) atomically to ``path``."""
         return save_checkpoint(self._state(include_buffer), path)
 
-    def _restore(self, state: dict[str, Any], buffer: bool) -> None:
+    def restore(self, state: dict[str, Any], buffer: bool = True) -> None:
+        """Continue from a checkpoint's state (see :meth:`save`)."""
         try:
             if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
                 raise CheckpointError(
@@ -491,7 +389,12 @@ class SIAC:
                     f"has obs_dim={self.obs_dim}, act_dim={self.act_dim}")
             self.learner.load_state_dict(state["learner"])
             self.best_params = {k: v.to(self.device) for k, v in state["best_params"].items()}
-            self.loop = LoopState(**state["loop"])
+            loop = dict(state["loop"])
+            clock_fields = {f.name for f in dataclasses.fields(RunClock)}
+            # Checkpoints of version 0.1.0 kept the schedule inside the loop state.
+            clock = state.get("clock") or {k: loop[k] for k in clock_fields if k in loop}
+            self.loop = LoopState(**{k: v for k, v in loop.items() if k not in clock_fields})
+            self.clock = RunClock(**{**dataclasses.asdict(RunClock(next_eval_at=self.eval_every)), **clock})
             self.runner.load_state_dict(state["runner"])
             self.evaluations = list(state["evaluations"])
             self.act_generator.set_state(state["rng"]["act"])
@@ -521,7 +424,7 @@ class SIAC:
                     target_return=task.target_return if env is None else None,
                     eval_every=state["eval_every"], eval_episodes=state["eval_episodes"],
                     checkpoint_every=state["checkpoint_every"], run_dir=run_dir, progress=progress)
-        agent._restore(state, buffer=True)
+        agent.restore(state)
         return agent
 
     def close(self) -> None:

@@ -1,0 +1,224 @@
+"""What every algorithm's training run needs beyond its own loop: the run directory and its logs, the
+evaluation and checkpoint schedule, progress output, Ctrl-C, the summary and the learning-curve figure.
+
+An agent's ``learn`` opens a :class:`TrainingSession` around its loop and reports to it::
+
+    with TrainingSession(agent, total_steps, PROGRESS_FIELDS) as session:
+        while agent.env_steps < total_steps:
+            ...                      # the algorithm's own steps and updates
+            session.advance(1)       # progress bar; Ctrl-C is noticed here, between two steps
+            ...
+            session.end_round(row)   # logs the row; evaluates and checkpoints when due
+
+On a normal exit the session evaluates once more (if the last evaluation is not at the final step),
+checkpoints and writes the summary. After Ctrl-C it checkpoints where training stands and raises
+:class:`TrainingInterrupted`. Any other exception (a non-finite loss, say) leaves the last good checkpoint
+untouched.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from .checkpoint import load_checkpoint
+from .evaluation import EvalResult
+from .interrupt import GracefulInterrupt, Interrupted
+from .progress import ProgressBar, TensorBoardLog
+from .rundir import RunDirectory, sample_complexity
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Raised by ``learn`` after Ctrl-C, once the checkpoint is written."""
+
+    def __init__(self, checkpoint: Path | None):
+        super().__init__(f"interrupted; checkpoint saved to {checkpoint}" if checkpoint else "interrupted")
+        self.checkpoint = checkpoint
+
+
+@dataclass
+class RunClock:
+    """The session's schedule, saved with the agent's checkpoints."""
+
+    next_eval_at: int
+    last_eval_at: int = -1
+    last_checkpoint_at: int = 0
+    wall_time_s: float = 0.0
+
+
+class SessionAgent(Protocol):
+    """What a session needs of an agent."""
+
+    algo: str
+    seed: int
+    eval_every: int
+    checkpoint_every: int
+    progress_enabled: bool
+    tensorboard: bool
+    run_dir: RunDirectory | None
+    clock: RunClock
+    evaluations: list[dict[str, float]]
+
+    @property
+    def env_steps(self) -> int: ...
+    @property
+    def trainable_params(self) -> int: ...
+    def run_config(self, total_steps: int | None = None) -> dict[str, Any]: ...
+    def evaluate(self, n_episodes: int | None = None) -> EvalResult: ...
+    def save(self, path: str | Path, include_buffer: bool = False) -> Path: ...
+    def restore(self, state: dict[str, Any]) -> None: ...
+    def summary_extras(self) -> dict[str, Any]: ...
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout this package runs from, if it is one."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (out.stdout.strip() or None) if out.returncode == 0 else None
+
+
+def summarise(agent: SessionAgent) -> dict[str, Any]:
+    """The contents of summary.json."""
+    task = agent.task  # type: ignore[attr-defined]
+    evaluations = agent.evaluations
+    return {
+        "env_id": task.name, "algo": agent.algo, "seed": agent.seed, "target_return": task.target_return,
+        "sample_complexity": sample_complexity(evaluations, task.target_return),
+        "total_env_steps": agent.env_steps, **agent.summary_extras(),
+        "trainable_params": agent.trainable_params, "wall_time_s": round(agent.clock.wall_time_s, 2),
+        "final_mean_return": evaluations[-1]["mean_return"] if evaluations else None,
+        "best_mean_return": max((e["mean_return"] for e in evaluations), default=None),
+        "commit": git_commit(),
+    }
+
+
+class TrainingSession:
+    def __init__(self, agent: SessionAgent, total_steps: int, progress_fields: list[str], *,
+                 title: str | None = None):
+        self.agent, self.total_steps, self.progress_fields = agent, total_steps, progress_fields
+        self.title = title
+        self._interrupt = GracefulInterrupt()
+        self.last_eval: EvalResult | None = None
+
+    # -- opening and closing -------------------------------------------------------------------------
+    def __enter__(self) -> TrainingSession:
+        agent = self.agent
+        self._evaluations_log = self._progress_log = None
+        if agent.run_dir is not None:
+            resumable = agent.run_dir.prepare(agent.run_config(self.total_steps))
+            if resumable and agent.env_steps == 0:
+                agent.restore(load_checkpoint(agent.run_dir.checkpoint_path, algo=agent.algo))
+            self._evaluations_log = agent.run_dir.evaluations()
+            self._progress_log = agent.run_dir.progress(self.progress_fields)
+            # Rows logged after the checkpoint belong to work that is about to be redone.
+            self._evaluations_log.truncate_after(agent.env_steps)
+            self._progress_log.truncate_after(agent.env_steps)
+            agent.evaluations = [{k: float(v) for k, v in r.items()} for r in self._evaluations_log.rows()]
+        task = agent.task  # type: ignore[attr-defined]
+        self.tb = TensorBoardLog(str(agent.run_dir.path / "tensorboard")
+                                 if agent.tensorboard and agent.run_dir else None)
+        self.bar = ProgressBar(self.total_steps, agent.env_steps, agent.progress_enabled, desc=task.name)
+        self._started = time.perf_counter()
+        self._wall_at_start = agent.clock.wall_time_s
+        self._round_clock = (self._started, agent.env_steps)
+        self._interrupt.__enter__()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self._interrupt.__exit__(exc_type, exc, tb)
+        try:
+            self.tick()
+            if exc_type is None:
+                if self.agent.clock.last_eval_at != self.agent.env_steps:
+                    self.evaluate()
+                self.checkpoint()
+                self.finish()
+                return False
+            if issubclass(exc_type, Interrupted):
+                path = self.checkpoint()
+                self.finish()
+                raise TrainingInterrupted(path) from None
+            return False
+        finally:
+            self.bar.close()
+            self.tb.close()
+
+    # -- during training -----------------------------------------------------------------------------
+    def tick(self) -> float:
+        """Bring the agent's wall-clock total up to date; return it."""
+        self.agent.clock.wall_time_s = self._wall_at_start + time.perf_counter() - self._started
+        return self.agent.clock.wall_time_s
+
+    def advance(self, steps: int = 1) -> None:
+        """Count environment samplings on the progress bar; notice Ctrl-C."""
+        self.bar.advance(steps)
+        self._interrupt.check()
+
+    def check_interrupt(self) -> None:
+        self._interrupt.check()
+
+    def write(self, message: str) -> None:
+        self.bar.write(message)
+
+    def round_rate(self) -> tuple[float, float]:
+        """(seconds since the last round ended, samplings since then), and restart that clock."""
+        now = time.perf_counter()
+        t0, steps0 = self._round_clock
+        self._round_clock = (now, self.agent.env_steps)
+        return max(now - t0, 1e-9), self.agent.env_steps - steps0
+
+    def end_round(self, row: dict[str, Any], **postfix: Any) -> None:
+        """Log one progress row; evaluate and checkpoint when due; update the progress bar."""
+        agent, clock = self.agent, self.agent.clock
+        row = {**row, "wall_time_s": self.tick()}
+        if self._progress_log is not None:
+            self._progress_log.append(row)
+        self.tb.scalars(agent.env_steps, {k: v for k, v in row.items() if v is not None}, "train")
+        if agent.env_steps >= clock.next_eval_at:
+            self.evaluate()
+        last = None if self.last_eval is None else f"{self.last_eval.mean_return:.1f}"
+        self.bar.show(eval=last, **postfix)
+        if agent.run_dir is not None and agent.env_steps - clock.last_checkpoint_at >= agent.checkpoint_every:
+            self.checkpoint()
+
+    def evaluate(self) -> EvalResult:
+        agent, clock = self.agent, self.agent.clock
+        result = agent.evaluate()
+        self.last_eval = result
+        clock.last_eval_at = agent.env_steps
+        while clock.next_eval_at <= agent.env_steps:
+            clock.next_eval_at += agent.eval_every
+        row = {"env_steps": agent.env_steps, "mean_return": result.mean_return, "std_return": result.std_return,
+               "n_episodes": result.n_episodes, "wall_time_s": self.tick()}
+        agent.evaluations.append(row)
+        if self._evaluations_log is not None:
+            self._evaluations_log.append(row)
+        self.tb.scalars(agent.env_steps, {"mean_return": result.mean_return}, "eval")
+        return result
+
+    def checkpoint(self) -> Path | None:
+        agent = self.agent
+        if agent.run_dir is None:
+            return None
+        self.tick()
+        agent.clock.last_checkpoint_at = agent.env_steps
+        return agent.save(agent.run_dir.checkpoint_path, include_buffer=True)
+
+    def finish(self) -> None:
+        agent = self.agent
+        if agent.run_dir is None:
+            return
+        agent.run_dir.write_summary(summarise(agent))
+        if agent.evaluations:
+            from .plotting import plot_learning_curve
+
+            task = agent.task  # type: ignore[attr-defined]
+            title = self.title or f"{agent.algo.upper()} on {task.name} (seed {agent.seed})"
+            plot_learning_curve(agent.run_dir.path / "evaluations.csv", agent.run_dir.curve_path, title=title,
+                                target=task.target_return)
