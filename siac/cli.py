@@ -152,7 +152,7 @@ def evaluate(args: EvalCommand) -> int:
               f"{result.n_episodes} episodes (env steps trained: {agent.loop.env_steps:,})")
         if args.video is not None:
             path, ret = record_video(agent.task, lambda o: agent.predict(o, deterministic=True), args.video,
-                                     seed=agent.eval_seed)
+                                     seed=agent.ctx.eval_seed)
             print(f"video of one episode (return {ret:.2f}): {path}")
     finally:
         agent.close()

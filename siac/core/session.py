@@ -28,7 +28,7 @@ from .checkpoint import load_checkpoint
 from .evaluation import EvalResult
 from .interrupt import GracefulInterrupt, Interrupted
 from .progress import ProgressBar, TensorBoardLog
-from .rundir import RunDirectory, sample_complexity
+from .rundir import sample_complexity
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -50,17 +50,11 @@ class RunClock:
 
 
 class SessionAgent(Protocol):
-    """What a session needs of an agent."""
+    """What a session needs of an agent: its context (``ctx``: task, seed, run directory, schedule,
+    evaluations; see :class:`siac.core.context.AgentContext`) and these methods."""
 
     algo: str
-    seed: int
-    eval_every: int
-    checkpoint_every: int
-    progress_enabled: bool
-    tensorboard: bool
-    run_dir: RunDirectory | None
-    clock: RunClock
-    evaluations: list[dict[str, float]]
+    ctx: Any
 
     @property
     def env_steps(self) -> int: ...
@@ -85,13 +79,13 @@ def git_commit() -> str | None:
 
 def summarise(agent: SessionAgent) -> dict[str, Any]:
     """The contents of summary.json."""
-    task = agent.task  # type: ignore[attr-defined]
-    evaluations = agent.evaluations
+    ctx = agent.ctx
+    task, evaluations = ctx.task, ctx.evaluations
     return {
-        "env_id": task.name, "algo": agent.algo, "seed": agent.seed, "target_return": task.target_return,
+        "env_id": task.name, "algo": agent.algo, "seed": ctx.seed, "target_return": task.target_return,
         "sample_complexity": sample_complexity(evaluations, task.target_return),
         "total_env_steps": agent.env_steps, **agent.summary_extras(),
-        "trainable_params": agent.trainable_params, "wall_time_s": round(agent.clock.wall_time_s, 2),
+        "trainable_params": agent.trainable_params, "wall_time_s": round(ctx.clock.wall_time_s, 2),
         "final_mean_return": evaluations[-1]["mean_return"] if evaluations else None,
         "best_mean_return": max((e["mean_return"] for e in evaluations), default=None),
         "commit": git_commit(),
@@ -108,24 +102,22 @@ class TrainingSession:
 
     # -- opening and closing -------------------------------------------------------------------------
     def __enter__(self) -> TrainingSession:
-        agent = self.agent
+        agent, ctx = self.agent, self.agent.ctx
         self._evaluations_log = self._progress_log = None
-        if agent.run_dir is not None:
-            resumable = agent.run_dir.prepare(agent.run_config(self.total_steps))
+        if ctx.run_dir is not None:
+            resumable = ctx.run_dir.prepare(agent.run_config(self.total_steps))
             if resumable and agent.env_steps == 0:
-                agent.restore(load_checkpoint(agent.run_dir.checkpoint_path, algo=agent.algo))
-            self._evaluations_log = agent.run_dir.evaluations()
-            self._progress_log = agent.run_dir.progress(self.progress_fields)
+                agent.restore(load_checkpoint(ctx.run_dir.checkpoint_path, algo=agent.algo))
+            self._evaluations_log = ctx.run_dir.evaluations()
+            self._progress_log = ctx.run_dir.progress(self.progress_fields)
             # Rows logged after the checkpoint belong to work that is about to be redone.
             self._evaluations_log.truncate_after(agent.env_steps)
             self._progress_log.truncate_after(agent.env_steps)
-            agent.evaluations = [{k: float(v) for k, v in r.items()} for r in self._evaluations_log.rows()]
-        task = agent.task  # type: ignore[attr-defined]
-        self.tb = TensorBoardLog(str(agent.run_dir.path / "tensorboard")
-                                 if agent.tensorboard and agent.run_dir else None)
-        self.bar = ProgressBar(self.total_steps, agent.env_steps, agent.progress_enabled, desc=task.name)
+            ctx.evaluations = [{k: float(v) for k, v in r.items()} for r in self._evaluations_log.rows()]
+        self.tb = TensorBoardLog(str(ctx.run_dir.path / "tensorboard") if ctx.tensorboard and ctx.run_dir else None)
+        self.bar = ProgressBar(self.total_steps, agent.env_steps, ctx.progress_enabled, desc=ctx.task.name)
         self._started = time.perf_counter()
-        self._wall_at_start = agent.clock.wall_time_s
+        self._wall_at_start = ctx.clock.wall_time_s
         self._round_clock = (self._started, agent.env_steps)
         self._interrupt.__enter__()
         return self
@@ -135,7 +127,7 @@ class TrainingSession:
         try:
             self.tick()
             if exc_type is None:
-                if self.agent.clock.last_eval_at != self.agent.env_steps:
+                if self.agent.ctx.clock.last_eval_at != self.agent.env_steps:
                     self.evaluate()
                 self.checkpoint()
                 self.finish()
@@ -152,8 +144,9 @@ class TrainingSession:
     # -- during training -----------------------------------------------------------------------------
     def tick(self) -> float:
         """Bring the agent's wall-clock total up to date; return it."""
-        self.agent.clock.wall_time_s = self._wall_at_start + time.perf_counter() - self._started
-        return self.agent.clock.wall_time_s
+        clock = self.agent.ctx.clock
+        clock.wall_time_s = self._wall_at_start + time.perf_counter() - self._started
+        return clock.wall_time_s
 
     def advance(self, steps: int = 1) -> None:
         """Count environment samplings on the progress bar; notice Ctrl-C."""
@@ -175,7 +168,8 @@ class TrainingSession:
 
     def end_round(self, row: dict[str, Any], **postfix: Any) -> None:
         """Log one progress row; evaluate and checkpoint when due; update the progress bar."""
-        agent, clock = self.agent, self.agent.clock
+        agent, ctx = self.agent, self.agent.ctx
+        clock = ctx.clock
         row = {**row, "wall_time_s": self.tick()}
         if self._progress_log is not None:
             self._progress_log.append(row)
@@ -184,41 +178,41 @@ class TrainingSession:
             self.evaluate()
         last = None if self.last_eval is None else f"{self.last_eval.mean_return:.1f}"
         self.bar.show(eval=last, **postfix)
-        if agent.run_dir is not None and agent.env_steps - clock.last_checkpoint_at >= agent.checkpoint_every:
+        if ctx.run_dir is not None and agent.env_steps - clock.last_checkpoint_at >= ctx.checkpoint_every:
             self.checkpoint()
 
     def evaluate(self) -> EvalResult:
-        agent, clock = self.agent, self.agent.clock
+        agent, ctx = self.agent, self.agent.ctx
+        clock = ctx.clock
         result = agent.evaluate()
         self.last_eval = result
         clock.last_eval_at = agent.env_steps
         while clock.next_eval_at <= agent.env_steps:
-            clock.next_eval_at += agent.eval_every
+            clock.next_eval_at += ctx.eval_every
         row = {"env_steps": agent.env_steps, "mean_return": result.mean_return, "std_return": result.std_return,
                "n_episodes": result.n_episodes, "wall_time_s": self.tick()}
-        agent.evaluations.append(row)
+        ctx.evaluations.append(row)
         if self._evaluations_log is not None:
             self._evaluations_log.append(row)
         self.tb.scalars(agent.env_steps, {"mean_return": result.mean_return}, "eval")
         return result
 
     def checkpoint(self) -> Path | None:
-        agent = self.agent
-        if agent.run_dir is None:
+        agent, ctx = self.agent, self.agent.ctx
+        if ctx.run_dir is None:
             return None
         self.tick()
-        agent.clock.last_checkpoint_at = agent.env_steps
-        return agent.save(agent.run_dir.checkpoint_path, include_buffer=True)
+        ctx.clock.last_checkpoint_at = agent.env_steps
+        return agent.save(ctx.run_dir.checkpoint_path, include_buffer=True)
 
     def finish(self) -> None:
-        agent = self.agent
-        if agent.run_dir is None:
+        agent, ctx = self.agent, self.agent.ctx
+        if ctx.run_dir is None:
             return
-        agent.run_dir.write_summary(summarise(agent))
-        if agent.evaluations:
+        ctx.run_dir.write_summary(summarise(agent))
+        if ctx.evaluations:
             from .plotting import plot_learning_curve
 
-            task = agent.task  # type: ignore[attr-defined]
-            title = self.title or f"{agent.algo.upper()} on {task.name} (seed {agent.seed})"
-            plot_learning_curve(agent.run_dir.path / "evaluations.csv", agent.run_dir.curve_path, title=title,
-                                target=task.target_return)
+            title = self.title or f"{agent.algo.upper()} on {ctx.task.name} (seed {ctx.seed})"
+            plot_learning_curve(ctx.run_dir.path / "evaluations.csv", ctx.run_dir.curve_path, title=title,
+                                target=ctx.task.target_return)

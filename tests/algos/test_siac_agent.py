@@ -41,7 +41,7 @@ def assert_same_state(a: SIAC, b: SIAC) -> None:
     import dataclasses
 
     assert a.loop == b.loop
-    assert dataclasses.replace(a.clock, wall_time_s=0.0) == dataclasses.replace(b.clock, wall_time_s=0.0)
+    assert dataclasses.replace(a.ctx.clock, wall_time_s=0.0) == dataclasses.replace(b.ctx.clock, wall_time_s=0.0)
     assert torch.equal(a.learner.state.loss_average, b.learner.state.loss_average)
     assert torch.equal(a.learner.state.log_alpha, b.learner.state.log_alpha)
     n = len(a.buffer)

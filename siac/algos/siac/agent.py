@@ -29,13 +29,13 @@ import torch
 
 from siac.core.buffer import ReplayBuffer
 from siac.core.checkpoint import decode_numpy_rng_state, encode_numpy_rng_state, load_checkpoint, save_checkpoint
+from siac.core.context import AgentContext, seed_streams
 from siac.core.distributions import tanh_gaussian_sample
-from siac.core.envs import TaskSpec, check_spaces, make_env, resolve_task
+from siac.core.envs import TaskSpec
 from siac.core.errors import CheckpointError, ConfigError, NonFiniteLossError
-from siac.core.evaluation import EvalResult, Evaluator
-from siac.core.loop import ActionScaler, EnvRunner
+from siac.core.evaluation import EvalResult
+from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters
-from siac.core.rundir import RunDirectory
 from siac.core.session import RunClock, TrainingInterrupted, TrainingSession, summarise
 
 from .config import SIACConfig
@@ -73,20 +73,6 @@ class LoopState:
     low_reliability_rounds: int = 0
 
 
-def _task_from(env: str | TaskSpec | gym.Env, target_return: float | None) -> TaskSpec:
-    if isinstance(env, TaskSpec):
-        return env if target_return is None else dataclasses.replace(env, target_return=target_return)
-    if isinstance(env, str):
-        return resolve_task(env, target=target_return)
-    if isinstance(env, gym.Env):
-        if env.spec is None:
-            raise ConfigError("an environment instance without a spec cannot be re-created for evaluation; "
-                              "pass its registered id instead")
-        return TaskSpec(name=env.spec.id, gym_id=env.spec.id, make_kwargs=dict(env.spec.kwargs),
-                        target_return=target_return)
-    raise ConfigError(f"env must be an id, a TaskSpec or a gymnasium.Env, got {type(env).__name__}")
-
-
 class SIAC:
     """A SIAC agent on one Box-action environment."""
 
@@ -107,29 +93,17 @@ class SIAC:
         progress: bool = True,
         tensorboard: bool = False,
     ):
-        self.config = (config or SIACConfig()).validate()
-        if eval_every < 1 or checkpoint_every < 1:
-            raise ConfigError("eval_every and checkpoint_every must be >= 1")
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise ConfigError("--device cuda was asked for, but no CUDA GPU is available")
-        self.task = _task_from(env, target_return)
-        self.seed = int(seed)
-        self.device = torch.device(device)
-        self.eval_every, self.checkpoint_every = int(eval_every), int(checkpoint_every)
-        self.eval_episodes = int(eval_episodes or self.task.eval_episodes)
-        self.progress_enabled, self.tensorboard = progress, tensorboard
-
-        self.env = env if isinstance(env, gym.Env) else make_env(self.task)
-        self.obs_dim, self.act_dim = check_spaces(self.env)
-        self.scaler = ActionScaler(self.env.action_space)
-
-        streams = np.random.SeedSequence(self.seed).spawn(5)
-        init_seed, act_seed, update_seed, warmup_seed, env_seed = (
-            int(s.generate_state(1)[0]) for s in streams)
+        self.config = cfg = (config or SIACConfig()).validate()
+        self.ctx = ctx = AgentContext(
+            env, seed=seed, device=device, target_return=target_return, eval_every=eval_every,
+            eval_episodes=eval_episodes, run_dir=run_dir, checkpoint_every=checkpoint_every, progress=progress,
+            tensorboard=tensorboard)
+        self.task, self.env, self.device = ctx.task, ctx.env, ctx.device
+        self.obs_dim, self.act_dim, self.scaler = ctx.obs_dim, ctx.act_dim, ctx.scaler
+        init_seed, act_seed, update_seed, warmup_seed, env_seed = seed_streams(ctx.seed, 5)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(init_seed)
             net = self._build_network().to(self.device)
-        cfg = self.config
         self.learner = SIACLearner(
             net, lr=cfg.lr, shared_lr_scale=cfg.shared_lr_scale, initial_alpha=cfg.initial_alpha,
             hp=UpdateHyper(gamma=cfg.gamma, tau=cfg.tau, polyak=cfg.polyak,
@@ -145,13 +119,12 @@ class SIAC:
         self.act_generator = torch.Generator(device=self.device).manual_seed(act_seed)
         self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
         self.warmup_rng = np.random.default_rng(warmup_seed)
-        self.eval_seed = int(np.random.SeedSequence([self.seed, 7919]).generate_state(1)[0]) % 2**31
         self.loop = LoopState()
-        self.clock = RunClock(next_eval_at=self.eval_every)
-        self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
-        self._evaluator: Evaluator | None = None
-        self.evaluations: list[dict[str, float]] = []
         self.last_terms: dict[str, float] = {}
+
+    @property
+    def seed(self) -> int:
+        return self.ctx.seed
 
     # -- construction helpers ----------------------------------------------------------------------
     def _build_network(self) -> IntegratedNetwork:
@@ -172,13 +145,7 @@ class SIAC:
 
     def run_config(self, total_steps: int | None = None) -> dict[str, Any]:
         """What config.yaml holds: everything needed to rerun this training."""
-        return {
-            "algo": ALGO, "env_id": self.task.name, "gym_id": self.task.gym_id,
-            "make_kwargs": dict(self.task.make_kwargs), "seed": self.seed, "device": str(self.device),
-            "target_return": self.task.target_return, "eval_every": self.eval_every,
-            "eval_episodes": self.eval_episodes, "checkpoint_every": self.checkpoint_every,
-            "total_steps": total_steps, "siac": self.config.to_dict(),
-        }
+        return self.ctx.run_config(ALGO, total_steps, self.config.to_dict())
 
     # -- acting ------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -204,12 +171,7 @@ class SIAC:
 
     def evaluate(self, n_episodes: int | None = None) -> EvalResult:
         """The evaluation protocol: n episodes with deterministic actions on separate env instances."""
-        if n_episodes is not None and n_episodes != self.eval_episodes:
-            with Evaluator(self.task, n_episodes, self.eval_seed) as evaluator:
-                return evaluator.evaluate(lambda o: self.predict(o, deterministic=True))
-        if self._evaluator is None:
-            self._evaluator = Evaluator(self.task, self.eval_episodes, self.eval_seed)
-        return self._evaluator.evaluate(lambda o: self.predict(o, deterministic=True))
+        return self.ctx.evaluate(lambda o: self.predict(o, deterministic=True), n_episodes)
 
     # -- training ----------------------------------------------------------------------------------
     @property
@@ -356,17 +318,11 @@ class SIAC:
         state = {
             "algo": ALGO,
             "config": self.config.to_dict(),
-            "task": {"name": self.task.name, "gym_id": self.task.gym_id, "make_kwargs": dict(self.task.make_kwargs),
-                     "target_return": self.task.target_return, "eval_episodes": self.task.eval_episodes},
-            "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
-            "eval_every": self.eval_every, "eval_episodes": self.eval_episodes,
-            "checkpoint_every": self.checkpoint_every,
+            **self.ctx.state(),
             "learner": self.learner.state_dict(),
             "best_params": self.best_params,
             "loop": dataclasses.asdict(self.loop),
-            "clock": dataclasses.asdict(self.clock),
             "runner": self.runner.state_dict(),
-            "evaluations": self.evaluations,
             "rng": {
                 "act": self.act_generator.get_state(), "update": self.update_generator.get_state(),
                 "warmup": encode_numpy_rng_state(self.warmup_rng.bit_generator.state),
@@ -383,20 +339,15 @@ class SIAC:
     def restore(self, state: dict[str, Any], buffer: bool = True) -> None:
         """Continue from a checkpoint's state (see :meth:`save`)."""
         try:
-            if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
-                raise CheckpointError(
-                    f"checkpoint is for obs_dim={state['obs_dim']}, act_dim={state['act_dim']}; this environment "
-                    f"has obs_dim={self.obs_dim}, act_dim={self.act_dim}")
-            self.learner.load_state_dict(state["learner"])
-            self.best_params = {k: v.to(self.device) for k, v in state["best_params"].items()}
             loop = dict(state["loop"])
             clock_fields = {f.name for f in dataclasses.fields(RunClock)}
-            # Checkpoints of version 0.1.0 kept the schedule inside the loop state.
-            clock = state.get("clock") or {k: loop[k] for k in clock_fields if k in loop}
+            if "clock" not in state:  # checkpoints of version 0.1.0 kept the schedule inside the loop state
+                state = {**state, "clock": {k: loop[k] for k in clock_fields if k in loop}}
+            self.ctx.restore(state)
+            self.learner.load_state_dict(state["learner"])
+            self.best_params = {k: v.to(self.device) for k, v in state["best_params"].items()}
             self.loop = LoopState(**{k: v for k, v in loop.items() if k not in clock_fields})
-            self.clock = RunClock(**{**dataclasses.asdict(RunClock(next_eval_at=self.eval_every)), **clock})
             self.runner.load_state_dict(state["runner"])
-            self.evaluations = list(state["evaluations"])
             self.act_generator.set_state(state["rng"]["act"])
             self.update_generator.set_state(state["rng"]["update"])
             self.warmup_rng.bit_generator.state = decode_numpy_rng_state(state["rng"]["warmup"])
@@ -415,22 +366,19 @@ class SIAC:
              run_dir: str | Path | None = None, progress: bool = True) -> SIAC:
         """Re-create an agent from :meth:`save`'s file (its environment unless ``env`` is given)."""
         state = load_checkpoint(path, algo=ALGO)
+        task, kwargs = AgentContext.constructor_arguments(state, path)
         try:
             config = SIACConfig.from_dict(state["config"])
-            task = TaskSpec(**state["task"])
-        except (KeyError, TypeError) as exc:
+        except KeyError as exc:
             raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
-        agent = cls(env if env is not None else task, config, seed=state["seed"], device=device,
-                    target_return=task.target_return if env is None else None,
-                    eval_every=state["eval_every"], eval_episodes=state["eval_episodes"],
-                    checkpoint_every=state["checkpoint_every"], run_dir=run_dir, progress=progress)
+        agent = cls(env if env is not None else task, config, device=device,
+                    target_return=task.target_return if env is None else None, run_dir=run_dir,
+                    progress=progress, **kwargs)
         agent.restore(state)
         return agent
 
     def close(self) -> None:
-        if self._evaluator is not None:
-            self._evaluator.close()
-        self.env.close()
+        self.ctx.close()
 
 
 __all__ = ["SIAC", "TrainingInterrupted", "LoopState"]

@@ -1,0 +1,103 @@
+"""PPO and A2C hyperparameters: the paper's Table IV, variants (a) and (b), and an entropy coefficient of
+0.01 (Appendix A). Every field's docstring becomes its ``--help`` text."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from siac.core.errors import ConfigError
+
+
+@dataclass
+class PPOConfig:
+    """Hyperparameters of PPO (clipped surrogate) and A2C (plain policy gradient, no ratio or clipping)."""
+
+    hidden_sizes: tuple[int, ...] = field(default=(512, 512, 256))
+    """Widths of the policy and value MLPs (Table IV: (a) 512+512+256, (b) 256+256)."""
+    activation: Literal["relu", "tanh"] = "relu"
+    """Hidden activation (the paper's baselines use ReLU)."""
+    lr: float = 2e-4
+    """Adam learning rate (Table IV: (a) 2e-4, (b) 4e-4)."""
+    rollout_steps: int = 4096
+    """Environment steps per rollout, the "exploration step" of Table IV ((a) 4096, (b) 2048)."""
+    batch_size: int = 512
+    """Minibatch size (Table IV: (a) 512, (b) 256)."""
+    epochs: int = 10
+    """Passes over each rollout (A2C presets: one)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_range: float = 0.2
+    """PPO's clipping range epsilon of the probability ratio."""
+    ent_coef: float = 0.01
+    """Entropy bonus coefficient (Appendix A: 0.01)."""
+    vf_coef: float = 0.5
+    """Value-loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    normalize_advantage: bool = True
+    """Normalise advantages per minibatch."""
+    policy: Literal["gaussian", "tanh-gaussian"] = "gaussian"
+    """Action distribution: a Gaussian clipped to the bounds when acting (SB3's), or tanh-squashed."""
+    log_std: Literal["parameter", "state"] = "parameter"
+    """Log standard deviation: one learned parameter per action dimension, or a head of the policy MLP."""
+    log_std_init: float = 0.0
+    """Initial log standard deviation."""
+    algorithm: Literal["ppo", "a2c"] = "ppo"
+    """Policy loss: PPO's clipped surrogate, or A2C's plain -A log pi."""
+
+    def validate(self) -> PPOConfig:
+        checks = [
+            (len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
+             f"hidden_sizes must be positive widths, got {self.hidden_sizes}"),
+            (self.lr > 0 and math.isfinite(self.lr), f"lr must be positive, got {self.lr}"),
+            (self.rollout_steps >= 2, f"rollout_steps must be >= 2, got {self.rollout_steps}"),
+            (1 <= self.batch_size <= self.rollout_steps,
+             f"batch_size must be in [1, rollout_steps={self.rollout_steps}], got {self.batch_size}"),
+            (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
+            (0 <= self.gamma <= 1, f"gamma must be in [0, 1], got {self.gamma}"),
+            (0 <= self.gae_lambda <= 1, f"gae_lambda must be in [0, 1], got {self.gae_lambda}"),
+            (self.clip_range > 0, f"clip_range must be positive, got {self.clip_range}"),
+            (self.ent_coef >= 0 and self.vf_coef >= 0, "ent_coef and vf_coef must be >= 0"),
+            (self.max_grad_norm > 0, f"max_grad_norm must be positive, got {self.max_grad_norm}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
+        return self
+
+    def to_dict(self) -> dict:
+        values = dataclasses.asdict(self)
+        values["hidden_sizes"] = list(self.hidden_sizes)
+        return values
+
+    @classmethod
+    def from_dict(cls, values: dict) -> PPOConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(f"unknown PPO config fields: {', '.join(unknown)}")
+        values = dict(values)
+        if "hidden_sizes" in values:
+            values["hidden_sizes"] = tuple(values["hidden_sizes"])
+        return cls(**values)
+
+
+#: Table IV. (a) is for the harder tasks, (b) for the easier ones; A2C makes one step per rollout.
+PRESETS: dict[str, dict] = {
+    "ppo-a": dict(hidden_sizes=(512, 512, 256), lr=2e-4, rollout_steps=4096, batch_size=512, algorithm="ppo"),
+    "ppo-b": dict(hidden_sizes=(256, 256), lr=4e-4, rollout_steps=2048, batch_size=256, algorithm="ppo"),
+    "a2c-a": dict(hidden_sizes=(512, 512, 256), lr=2e-4, rollout_steps=4096, batch_size=512, epochs=1,
+                  algorithm="a2c"),
+    "a2c-b": dict(hidden_sizes=(256, 256), lr=4e-4, rollout_steps=2048, batch_size=256, epochs=1, algorithm="a2c"),
+}
+
+
+def preset(name: str, **overrides) -> PPOConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of: {', '.join(PRESETS)}")
+    return PPOConfig(**{**PRESETS[name], **overrides})

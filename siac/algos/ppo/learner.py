@@ -1,0 +1,64 @@
+"""The PPO/A2C update: epochs of minibatch steps on one rollout. It never touches an environment."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from siac.core.rollout import Rollout, RolloutBatch
+
+from .config import PPOConfig
+from .losses import clipped_surrogate, entropy_loss, normalize, policy_gradient, total_loss, value_loss
+from .networks import GaussianPolicy, ValueFunction
+
+
+def minibatch_loss(policy: GaussianPolicy, value_fn: ValueFunction, batch: RolloutBatch,
+                   cfg: PPOConfig) -> dict[str, torch.Tensor]:
+    """The loss terms of one minibatch; ``total`` is what the step minimises."""
+    mean, log_std = policy.distribution_params(batch.obs)
+    log_prob = policy.log_prob(mean, log_std, batch.sample)
+    advantages = normalize(batch.advantages) if cfg.normalize_advantage else batch.advantages
+    if cfg.algorithm == "ppo":
+        pg = clipped_surrogate(log_prob, batch.old_log_prob, advantages, cfg.clip_range)
+    else:
+        pg = policy_gradient(log_prob, advantages)
+    vl = value_loss(value_fn(batch.obs), batch.returns)
+    el = entropy_loss(policy.entropy(mean, log_std, log_prob))
+    with torch.no_grad():
+        log_ratio = log_prob - batch.old_log_prob
+        approx_kl = ((log_ratio.exp() - 1) - log_ratio).mean()
+        clip_fraction = ((log_ratio.exp() - 1).abs() > cfg.clip_range).float().mean()
+    return {"policy": pg, "value": vl, "entropy": el, "total": total_loss(pg, vl, el, cfg.ent_coef, cfg.vf_coef),
+            "approx_kl": approx_kl, "clip_fraction": clip_fraction}
+
+
+class PPOLearner:
+    def __init__(self, policy: GaussianPolicy, value_fn: ValueFunction, cfg: PPOConfig):
+        self.policy, self.value_fn, self.cfg = policy, value_fn, cfg
+        self.parameters = [*policy.parameters(), *value_fn.parameters()]
+        self.optimizer = torch.optim.Adam(self.parameters, lr=cfg.lr)
+
+    def update(self, rollout: Rollout, generator: torch.Generator) -> dict[str, float]:
+        """``epochs`` passes of shuffled minibatches; returns the mean of each term over all steps."""
+        sums: dict[str, float] = {}
+        steps = 0
+        for _ in range(self.cfg.epochs):
+            for batch in rollout.minibatches(self.cfg.batch_size, generator):
+                terms = minibatch_loss(self.policy, self.value_fn, batch, self.cfg)
+                self.optimizer.zero_grad(set_to_none=True)
+                terms["total"].backward()
+                nn.utils.clip_grad_norm_(self.parameters, self.cfg.max_grad_norm)
+                self.optimizer.step()
+                for k, v in terms.items():
+                    sums[k] = sums.get(k, 0.0) + float(v)
+                steps += 1
+        return {k: v / max(steps, 1) for k, v in sums.items()} | {"gradient_steps": steps}
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "value": self.value_fn.state_dict(),
+                "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.value_fn.load_state_dict(state["value"])
+        self.optimizer.load_state_dict(state["optimizer"])

@@ -1,0 +1,86 @@
+"""PPO/A2C networks: separate MLPs for the policy and the value function (the paper's baselines use MLPs
+with ReLU; Appendix A), a Gaussian or tanh-squashed Gaussian policy."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from siac.core.distributions import tanh_gaussian_log_prob
+
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def _mlp(sizes: list[int], activation: str) -> nn.Sequential:
+    act = nn.ReLU if activation == "relu" else nn.Tanh
+    layers: list[nn.Module] = []
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(n_in, n_out), act()]
+    return nn.Sequential(*layers)
+
+
+class GaussianPolicy(nn.Module):
+    """pi(a|s) = N(mean(s), exp(log_std)^2), optionally squashed by tanh.
+
+    With ``squash=False`` (the usual PPO) actions are unbounded samples, clipped to the bounds only when
+    sent to the environment; log-probabilities are of the unclipped sample. With ``squash=True`` the
+    policy is the same family as SIAC's, a = tanh(u); log-probabilities are then taken at the stored
+    pre-tanh sample u.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: str = "relu",
+                 squash: bool = False, state_log_std: bool = False, log_std_init: float = 0.0,
+                 log_std_min: float = -20.0, log_std_max: float = 2.0):
+        super().__init__()
+        self.squash, self.state_log_std = squash, state_log_std
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+        self.body = _mlp([obs_dim, *hidden], activation)
+        self.mean = nn.Linear(hidden[-1], act_dim)
+        if state_log_std:
+            self.log_std_head = nn.Linear(hidden[-1], act_dim)
+            nn.init.zeros_(self.log_std_head.weight)
+            nn.init.constant_(self.log_std_head.bias, log_std_init)
+        else:
+            self.log_std = nn.Parameter(torch.full((act_dim,), float(log_std_init)))
+
+    def distribution_params(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        features = self.body(obs)
+        mean = self.mean(features)
+        if self.state_log_std:
+            log_std = self.log_std_head(features).clamp(self.log_std_min, self.log_std_max)
+        else:
+            log_std = self.log_std.expand_as(mean)
+        return mean, log_std
+
+    def log_prob(self, mean: torch.Tensor, log_std: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
+        """log pi of a stored sample (the pre-tanh u when squashed), summed over action dims."""
+        if self.squash:
+            return tanh_gaussian_log_prob(mean, log_std, sample)
+        z = (sample - mean) / log_std.exp()
+        return (-0.5 * z.pow(2) - log_std - _LOG_SQRT_2PI).sum(-1)
+
+    def entropy(self, mean: torch.Tensor, log_std: torch.Tensor, log_prob: torch.Tensor) -> torch.Tensor:
+        """Gaussian entropy in closed form; for the squashed policy the estimate -log pi (no closed form)."""
+        if self.squash:
+            return -log_prob
+        return (log_std + 0.5 + _LOG_SQRT_2PI).sum(-1)
+
+    def to_action(self, sample: torch.Tensor) -> torch.Tensor:
+        """The action in the policy's [-1, 1] range for a stored sample."""
+        return torch.tanh(sample) if self.squash else sample.clamp(-1.0, 1.0)
+
+    def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        mean, _ = self.distribution_params(obs)
+        return self.to_action(mean)
+
+
+class ValueFunction(nn.Module):
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str = "relu"):
+        super().__init__()
+        self.body = _mlp([obs_dim, *hidden], activation)
+        self.head = nn.Linear(hidden[-1], 1)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.body(obs)).squeeze(-1)

@@ -1,0 +1,131 @@
+"""The environment-facing parts every agent shares, as one object an agent holds (composition, not a base
+class): the task and its training environment, spaces and action scaling, the device, explicit seeds,
+the evaluation protocol, and the run directory with its schedule."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from .envs import TaskSpec, check_spaces, make_env, resolve_task
+from .errors import CheckpointError, ConfigError
+from .evaluation import EvalResult, Evaluator
+from .loop import ActionScaler
+from .rundir import RunDirectory
+from .session import RunClock
+
+
+def task_from(env: str | TaskSpec | gym.Env, target_return: float | None) -> TaskSpec:
+    """The task of an env id, a TaskSpec or a gymnasium.Env instance (re-creatable from its spec)."""
+    if isinstance(env, TaskSpec):
+        return env if target_return is None else dataclasses.replace(env, target_return=target_return)
+    if isinstance(env, str):
+        return resolve_task(env, target=target_return)
+    if isinstance(env, gym.Env):
+        if env.spec is None:
+            raise ConfigError("an environment instance without a spec cannot be re-created for evaluation; "
+                              "pass its registered id instead")
+        return TaskSpec(name=env.spec.id, gym_id=env.spec.id, make_kwargs=dict(env.spec.kwargs),
+                        target_return=target_return)
+    raise ConfigError(f"env must be an id, a TaskSpec or a gymnasium.Env, got {type(env).__name__}")
+
+
+def seed_streams(seed: int, count: int) -> list[int]:
+    """``count`` independent integer seeds derived from one run seed."""
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(count)]
+
+
+class AgentContext:
+    def __init__(
+        self,
+        env: str | TaskSpec | gym.Env,
+        *,
+        seed: int,
+        device: str,
+        target_return: float | None,
+        eval_every: int,
+        eval_episodes: int | None,
+        run_dir: str | Path | None,
+        checkpoint_every: int,
+        progress: bool,
+        tensorboard: bool,
+    ):
+        if eval_every < 1 or checkpoint_every < 1:
+            raise ConfigError("eval_every and checkpoint_every must be >= 1")
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise ConfigError("--device cuda was asked for, but no CUDA GPU is available")
+        self.task = task_from(env, target_return)
+        self.seed = int(seed)
+        self.device = torch.device(device)
+        self.eval_every, self.checkpoint_every = int(eval_every), int(checkpoint_every)
+        self.eval_episodes = int(eval_episodes or self.task.eval_episodes)
+        self.progress_enabled, self.tensorboard = progress, tensorboard
+        self.env = env if isinstance(env, gym.Env) else make_env(self.task)
+        self.obs_dim, self.act_dim = check_spaces(self.env)
+        self.scaler = ActionScaler(self.env.action_space)
+        self.eval_seed = int(np.random.SeedSequence([self.seed, 7919]).generate_state(1)[0]) % 2**31
+        self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
+        self.clock = RunClock(next_eval_at=self.eval_every)
+        self.evaluations: list[dict[str, float]] = []
+        self._evaluator: Evaluator | None = None
+
+    def evaluate(self, policy: Callable[[np.ndarray], np.ndarray], n_episodes: int | None = None) -> EvalResult:
+        """The evaluation protocol: n episodes with ``policy`` (deterministic, env units) on separate
+        environment instances, from the same initial states at every call."""
+        if n_episodes is not None and n_episodes != self.eval_episodes:
+            with Evaluator(self.task, n_episodes, self.eval_seed) as evaluator:
+                return evaluator.evaluate(policy)
+        if self._evaluator is None:
+            self._evaluator = Evaluator(self.task, self.eval_episodes, self.eval_seed)
+        return self._evaluator.evaluate(policy)
+
+    def run_config(self, algo: str, total_steps: int | None, algo_config: dict[str, Any]) -> dict[str, Any]:
+        """What config.yaml holds: everything needed to rerun the training."""
+        return {
+            "algo": algo, "env_id": self.task.name, "gym_id": self.task.gym_id,
+            "make_kwargs": dict(self.task.make_kwargs), "seed": self.seed, "device": str(self.device),
+            "target_return": self.task.target_return, "eval_every": self.eval_every,
+            "eval_episodes": self.eval_episodes, "checkpoint_every": self.checkpoint_every,
+            "total_steps": total_steps, algo: algo_config,
+        }
+
+    def state(self) -> dict[str, Any]:
+        """The context's part of a checkpoint."""
+        return {
+            "task": {"name": self.task.name, "gym_id": self.task.gym_id, "make_kwargs": dict(self.task.make_kwargs),
+                     "target_return": self.task.target_return, "eval_episodes": self.task.eval_episodes},
+            "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
+            "eval_every": self.eval_every, "eval_episodes": self.eval_episodes,
+            "checkpoint_every": self.checkpoint_every,
+            "clock": dataclasses.asdict(self.clock), "evaluations": self.evaluations,
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
+            raise CheckpointError(
+                f"checkpoint is for obs_dim={state['obs_dim']}, act_dim={state['act_dim']}; this environment "
+                f"has obs_dim={self.obs_dim}, act_dim={self.act_dim}")
+        self.clock = RunClock(**{**dataclasses.asdict(RunClock(next_eval_at=self.eval_every)), **state["clock"]})
+        self.evaluations = list(state["evaluations"])
+
+    @staticmethod
+    def constructor_arguments(state: dict[str, Any], path: str | Path) -> tuple[TaskSpec, dict[str, Any]]:
+        """The task and keyword arguments that re-create an agent from a checkpoint's state."""
+        try:
+            task = TaskSpec(**state["task"])
+            kwargs = {"seed": state["seed"], "eval_every": state["eval_every"],
+                      "eval_episodes": state["eval_episodes"], "checkpoint_every": state["checkpoint_every"]}
+        except (KeyError, TypeError) as exc:
+            raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
+        return task, kwargs
+
+    def close(self) -> None:
+        if self._evaluator is not None:
+            self._evaluator.close()
+        self.env.close()

@@ -1,0 +1,58 @@
+"""A fixed-length on-policy rollout: what the behaviour policy did, with what it believed (log-probability,
+value), ready for GAE and minibatching. It knows no algorithm."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+
+class RolloutBatch(NamedTuple):
+    obs: torch.Tensor
+    sample: torch.Tensor  # the stored policy sample (pre-tanh for squashed policies)
+    old_log_prob: torch.Tensor
+    old_value: torch.Tensor
+    advantages: torch.Tensor
+    returns: torch.Tensor
+
+
+class Rollout:
+    def __init__(self, length: int, obs_dim: int, act_dim: int, device: str | torch.device = "cpu"):
+        self.length, self.device = length, torch.device(device)
+        z = lambda *shape: torch.zeros(shape, dtype=torch.float32, device=self.device)  # noqa: E731
+        self.obs, self.sample = z(length, obs_dim), z(length, act_dim)
+        self.log_prob, self.value, self.next_value = z(length), z(length), z(length)
+        self.reward, self.terminated, self.episode_end = z(length), z(length), z(length)
+        self.advantages, self.returns = z(length), z(length)
+        self.size = 0
+
+    def clear(self) -> None:
+        self.size = 0
+
+    @property
+    def full(self) -> bool:
+        return self.size == self.length
+
+    def add(self, obs: np.ndarray, sample: np.ndarray | torch.Tensor, log_prob: float, value: float, reward: float,
+            terminated: bool, truncated: bool) -> None:
+        i = self.size
+        self.obs[i] = torch.as_tensor(obs, dtype=torch.float32)
+        self.sample[i] = torch.as_tensor(sample, dtype=torch.float32)
+        self.log_prob[i], self.value[i], self.reward[i] = log_prob, value, reward
+        self.terminated[i] = float(terminated)
+        self.episode_end[i] = float(terminated or truncated)
+        self.size += 1
+
+    def set_next_values(self, next_values: torch.Tensor) -> None:
+        """V(s_{t+1}) of each transition's own next observation (the final one where an episode was cut)."""
+        self.next_value[: self.size] = next_values
+
+    def minibatches(self, batch_size: int, generator: torch.Generator):
+        """Shuffled minibatches covering the rollout once (the last may be smaller)."""
+        order = torch.randperm(self.size, generator=generator, device=self.device)
+        for start in range(0, self.size, batch_size):
+            idx = order[start:start + batch_size]
+            yield RolloutBatch(self.obs[idx], self.sample[idx], self.log_prob[idx], self.value[idx],
+                               self.advantages[idx], self.returns[idx])
