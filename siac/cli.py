@@ -13,27 +13,33 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Generic, TypeVar
 
 import torch
 import tyro
 
 from siac.algos.registry import ALGORITHMS, get_algorithm
-from siac.algos.siac.config import DEFAULT_PRESET, PRESET_DESCRIPTIONS, PRESETS, SIACConfig, preset
+from siac.algos.siac.config import DEFAULT_PRESET, SIACConfig
+from siac.core.checkpoint import load_checkpoint
 from siac.core.errors import NonFiniteLossError, UserError
+
+ConfigT = TypeVar("ConfigT")
 
 
 @dataclass
-class TrainCommand:
+class TrainCommand(Generic[ConfigT]):
     """Train an agent on a Gymnasium environment with a continuous (Box) action space."""
 
     env: str
     """Environment id: a task of the registry (e.g. LunarLanderContinuous-v3), any Gymnasium id, or
     'module:EnvId' to import the module that registers a custom environment."""
-    algo: Literal["siac"] = "siac"
-    """Algorithm."""
+    config: Annotated[ConfigT, tyro.conf.OmitArgPrefixes]
+    """Hyperparameters of the algorithm (defaults from --preset)."""
+    algo: str = "siac"
+    """Algorithm: siac, ppo or a2c (`siac train --algo ppo --help` lists its hyperparameters)."""
     preset: str = DEFAULT_PRESET
-    """Named configuration: l1, l2, l5-no-mixed (default); l3-l5 need mixed exploration (not yet)."""
+    """Named configuration. siac: l1, l2, l5-no-mixed (default; l3-l5 need mixed exploration, not yet);
+    ppo: ppo-a, ppo-b (default); a2c: a2c-a, a2c-b (default) — Table IV's variants."""
     total_steps: int = 300_000
     """Environment samplings to train for (random warm-up included, evaluation excluded)."""
     seed: int = 0
@@ -57,8 +63,6 @@ class TrainCommand:
     """Show a progress bar."""
     tensorboard: bool = False
     """Also write TensorBoard logs to <out>/tensorboard."""
-    siac: Annotated[SIACConfig, tyro.conf.OmitArgPrefixes] = dataclasses.field(default_factory=SIACConfig)
-    """SIAC hyperparameters (defaults from --preset)."""
 
 
 @dataclass
@@ -91,12 +95,19 @@ class ParamsCommand:
     """SIAC hyperparameters (defaults from --preset)."""
 
 
-def _preset_default(argv: list[str]) -> SIACConfig:
-    """The preset named on the command line (read before the full parse, so it sets the defaults)."""
+def _algorithm_and_preset(argv: list[str]):
+    """The algorithm and preset named on the command line, read before the full parse because they
+    decide which options exist and their defaults."""
     pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--preset", default=DEFAULT_PRESET)
+    pre.add_argument("--algo", default="siac")
+    pre.add_argument("--preset", default=None)
     known, _ = pre.parse_known_args(argv)
-    return preset(known.preset)
+    algorithm = get_algorithm(known.algo)
+    name = known.preset or algorithm.default_preset
+    if name not in algorithm.presets:
+        raise UserError(f"unknown preset {name!r} for {algorithm.name}; choose one of: "
+                        f"{', '.join(algorithm.presets)}")
+    return algorithm, name, algorithm.make_config(name)
 
 
 def _resolve_checkpoint(path: Path) -> Path:
@@ -104,15 +115,13 @@ def _resolve_checkpoint(path: Path) -> Path:
 
 
 def train(args: TrainCommand) -> int:
-    if args.preset not in PRESETS:
-        raise UserError(f"unknown preset {args.preset!r}; choose one of: {', '.join(PRESETS)}")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     algorithm = get_algorithm(args.algo)
     out = args.out or Path("runs") / args.env.replace(":", "_").replace("/", "_") / (
         f"{args.algo}-{args.preset}-seed{args.seed}")
-    agent = algorithm.make_agent(
-        args.env, args.siac, seed=args.seed, device=args.device, target_return=args.target,
+    agent = algorithm.agent_class(
+        args.env, args.config, seed=args.seed, device=args.device, target_return=args.target,
         eval_every=args.eval_every, eval_episodes=args.eval_episodes, run_dir=out,
         checkpoint_every=args.checkpoint_every, progress=args.progress, tensorboard=args.tensorboard,
     )
@@ -142,14 +151,15 @@ def one_line_summary(summary: dict) -> str:
 
 
 def evaluate(args: EvalCommand) -> int:
-    from siac.algos.siac import SIAC
     from siac.core.evaluation import record_video
 
-    agent = SIAC.load(_resolve_checkpoint(args.path), env=args.env, device=args.device, progress=False)
+    path = _resolve_checkpoint(args.path)
+    algorithm = get_algorithm(str(load_checkpoint(path).get("algo")))
+    agent = algorithm.agent_class.load(path, env=args.env, device=args.device, progress=False)
     try:
         result = agent.evaluate(args.episodes)
         print(f"{agent.task.name}: mean return {result.mean_return:.2f} +/- {result.std_return:.2f} over "
-              f"{result.n_episodes} episodes (env steps trained: {agent.loop.env_steps:,})")
+              f"{result.n_episodes} episodes (env steps trained: {agent.env_steps:,})")
         if args.video is not None:
             path, ret = record_video(agent.task, lambda o: agent.predict(o, deterministic=True), args.video,
                                      seed=agent.ctx.eval_seed)
@@ -194,30 +204,49 @@ def params(args: ParamsCommand) -> int:
 TABLE_V = {(8, 2): 676_352, (24, 4): 681_472, (28, 8): 684_544}
 
 
+def _usage() -> str:
+    lines = ["usage: siac {train,eval,params} [--help]", "",
+             "  train   train an agent on a Box-action Gymnasium environment",
+             "  eval    evaluate a saved agent, optionally recording a video",
+             "  params  count the trainable parameters of a SIAC configuration (Table V)", "",
+             "algorithms and presets (--algo, --preset):"]
+    for entry in ALGORITHMS.values():
+        lines.append(f"  {entry.name}: {entry.description} (default preset {entry.default_preset})")
+        lines += [f"    {k:<12}{v}" for k, v in entry.presets.items()]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {"train": TrainCommand, "eval": EvalCommand, "params": ParamsCommand}
+    commands = {"train": train, "eval": evaluate, "params": params}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
-        print("usage: siac {train,eval,params} [--help]\n\n"
-              "  train   train an agent (SIAC) on a Box-action Gymnasium environment\n"
-              "  eval    evaluate a saved agent, optionally recording a video\n"
-              "  params  count the trainable parameters of a configuration (Table V)\n\n"
-              "presets:\n" + "\n".join(f"  {k:<12}{v}" for k, v in PRESET_DESCRIPTIONS.items()),
-              file=sys.stderr if argv and argv[0] not in ("-h", "--help") else sys.stdout)
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
+        asked = bool(argv) and argv[0] in ("-h", "--help")
+        print(_usage(), file=sys.stdout if asked else sys.stderr)
+        return 0 if asked else 2
     name, rest = argv[0], argv[1:]
     try:
-        cls = commands[name]
-        if cls in (TrainCommand, ParamsCommand):
-            default_cfg = _preset_default(rest)
-            defaults = cls(env="", siac=default_cfg)  # type: ignore[call-arg]
-            args = tyro.cli(cls, args=rest, default=defaults, prog=f"siac {name}")
+        if name == "train":
+            algorithm, preset_name, default_cfg = _algorithm_and_preset(rest)
+            defaults = TrainCommand(env="", config=default_cfg, algo=algorithm.name, preset=preset_name)
+            args = tyro.cli(TrainCommand[algorithm.config_class], args=rest, default=defaults, prog="siac train")
             if not args.env:
                 raise UserError("--env is required")
-            args.siac.validate()
+            args.config.validate()
+            if getattr(args.config, "algorithm", args.algo) != args.algo:
+                raise UserError(f"--algorithm {args.config.algorithm} contradicts --algo {args.algo}")
+        elif name == "params":
+            from siac.algos.siac.config import preset
+
+            pre = argparse.ArgumentParser(add_help=False)
+            pre.add_argument("--preset", default=DEFAULT_PRESET)
+            known, _ = pre.parse_known_args(rest)
+            defaults = ParamsCommand(env="", siac=preset(known.preset))
+            args = tyro.cli(ParamsCommand, args=rest, default=defaults, prog="siac params")
+            if not args.env:
+                raise UserError("--env is required")
         else:
-            args = tyro.cli(cls, args=rest, prog=f"siac {name}")
-        return {"train": train, "eval": evaluate, "params": params}[name](args)
+            args = tyro.cli(EvalCommand, args=rest, prog="siac eval")
+        return commands[name](args)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

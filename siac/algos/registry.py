@@ -1,7 +1,6 @@
-"""The algorithm registry: each algorithm names its config class and how to build and load an agent.
+"""The algorithm registry: each algorithm names its config class, its presets and its agent class.
 
-Later algorithms (PPO, A2C, the SB3 baselines) register here and the CLI, the benchmark harness and the
-run directory treat them all alike.
+The CLI, and later the benchmark harness, treat every registered algorithm alike.
 """
 
 from __future__ import annotations
@@ -18,8 +17,10 @@ class AlgorithmEntry:
     name: str
     description: str
     config_class: type
-    make_agent: Callable[..., Any]
-    load_agent: Callable[..., Any]
+    presets: dict[str, str]  # preset name -> one-line description
+    default_preset: str
+    make_config: Callable[[str], Any]  # preset name -> config (unvalidated)
+    agent_class: type  # SIAC-like: agent(env, config, *, seed, ...); .load(path, env=None, ...)
 
 
 ALGORITHMS: dict[str, AlgorithmEntry] = {}
@@ -39,9 +40,17 @@ def get_algorithm(name: str) -> AlgorithmEntry:
 
 
 def _register_builtin() -> None:
+    from siac.algos import ppo as ppo_pkg
     from siac.algos.siac import SIAC, SIACConfig
+    from siac.algos.siac import config as siac_config
 
-    register_algorithm(AlgorithmEntry("siac", "Stochastic Integrated Actor-Critic", SIACConfig, SIAC, SIAC.load))
+    register_algorithm(AlgorithmEntry(
+        "siac", "Stochastic Integrated Actor-Critic", SIACConfig, siac_config.PRESET_DESCRIPTIONS,
+        siac_config.DEFAULT_PRESET, siac_config.preset, SIAC))
+    for name, label in (("ppo", "Proximal Policy Optimization"), ("a2c", "Advantage Actor-Critic")):
+        presets = {k: f"Table IV variant ({k[-1]})" for k in ppo_pkg.PRESETS if k.startswith(name)}
+        register_algorithm(AlgorithmEntry(
+            name, label, ppo_pkg.PPOConfig, presets, f"{name}-b", ppo_pkg.preset, ppo_pkg.PPO))
 
 
 _register_builtin()

@@ -22,7 +22,7 @@ class Rollout:
     def __init__(self, length: int, obs_dim: int, act_dim: int, device: str | torch.device = "cpu"):
         self.length, self.device = length, torch.device(device)
         z = lambda *shape: torch.zeros(shape, dtype=torch.float32, device=self.device)  # noqa: E731
-        self.obs, self.sample = z(length, obs_dim), z(length, act_dim)
+        self.obs, self.next_obs, self.sample = z(length, obs_dim), z(length, obs_dim), z(length, act_dim)
         self.log_prob, self.value, self.next_value = z(length), z(length), z(length)
         self.reward, self.terminated, self.episode_end = z(length), z(length), z(length)
         self.advantages, self.returns = z(length), z(length)
@@ -36,9 +36,11 @@ class Rollout:
         return self.size == self.length
 
     def add(self, obs: np.ndarray, sample: np.ndarray | torch.Tensor, log_prob: float, value: float, reward: float,
-            terminated: bool, truncated: bool) -> None:
+            next_obs: np.ndarray, terminated: bool, truncated: bool) -> None:
+        """One transition; ``next_obs`` is the observation after it (the final one where an episode ended)."""
         i = self.size
         self.obs[i] = torch.as_tensor(obs, dtype=torch.float32)
+        self.next_obs[i] = torch.as_tensor(next_obs, dtype=torch.float32)
         self.sample[i] = torch.as_tensor(sample, dtype=torch.float32)
         self.log_prob[i], self.value[i], self.reward[i] = log_prob, value, reward
         self.terminated[i] = float(terminated)
@@ -56,3 +58,17 @@ class Rollout:
             idx = order[start:start + batch_size]
             yield RolloutBatch(self.obs[idx], self.sample[idx], self.log_prob[idx], self.value[idx],
                                self.advantages[idx], self.returns[idx])
+
+    _FIELDS = ("obs", "next_obs", "sample", "log_prob", "value", "next_value", "reward", "terminated",
+               "episode_end", "advantages", "returns")
+
+    def state_dict(self) -> dict:
+        return {"size": self.size, **{k: getattr(self, k)[: self.size].cpu().clone() for k in self._FIELDS}}
+
+    def load_state_dict(self, state: dict) -> None:
+        n = int(state["size"])
+        if n > self.length:
+            raise ValueError(f"rollout of {n} transitions does not fit a rollout of length {self.length}")
+        for key in self._FIELDS:
+            getattr(self, key)[:n] = state[key].to(self.device)
+        self.size = n

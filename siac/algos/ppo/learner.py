@@ -50,7 +50,7 @@ class PPOLearner:
                 nn.utils.clip_grad_norm_(self.parameters, self.cfg.max_grad_norm)
                 self.optimizer.step()
                 for k, v in terms.items():
-                    sums[k] = sums.get(k, 0.0) + float(v)
+                    sums[k] = sums.get(k, 0.0) + float(v.detach())
                 steps += 1
         return {k: v / max(steps, 1) for k, v in sums.items()} | {"gradient_steps": steps}
 

@@ -1,0 +1,231 @@
+"""PPO and A2C wired together: rollouts of ``rollout_steps`` environment steps, GAE, then the update.
+
+The same run directory, evaluation protocol, checkpoints and Ctrl-C behaviour as SIAC (they come from
+:class:`~siac.core.context.AgentContext` and :class:`~siac.core.session.TrainingSession`). A checkpoint
+holds the partial rollout, so a run stopped mid-rollout continues it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from siac.core.checkpoint import load_checkpoint, save_checkpoint
+from siac.core.context import AgentContext, seed_streams
+from siac.core.envs import TaskSpec
+from siac.core.errors import CheckpointError
+from siac.core.evaluation import EvalResult
+from siac.core.loop import EnvRunner
+from siac.core.nn import count_parameters
+from siac.core.returns import generalized_advantages
+from siac.core.rollout import Rollout
+from siac.core.session import TrainingSession, summarise
+
+from .config import PPOConfig
+from .learner import PPOLearner
+from .networks import GaussianPolicy, ValueFunction
+
+PROGRESS_FIELDS = ["env_steps", "gradient_steps", "rollouts", "policy_loss", "value_loss", "entropy_loss",
+                   "approx_kl", "clip_fraction", "policy_std", "train_episode_return", "steps_per_s", "wall_time_s"]
+
+
+@dataclass
+class PPOLoopState:
+    env_steps: int = 0
+    gradient_steps: int = 0
+    rollouts: int = 0
+    phase: str = "collect"  # collect -> update -> collect ...
+
+
+class PPO:
+    """PPO (or A2C, with ``config.algorithm == "a2c"``) on one Box-action environment."""
+
+    def __init__(
+        self,
+        env: str | TaskSpec | gym.Env,
+        config: PPOConfig | None = None,
+        *,
+        seed: int = 0,
+        device: str = "cpu",
+        target_return: float | None = None,
+        eval_every: int = 10_000,
+        eval_episodes: int | None = None,
+        run_dir: str | Path | None = None,
+        checkpoint_every: int = 10_000,
+        progress: bool = True,
+        tensorboard: bool = False,
+    ):
+        self.config = cfg = (config or PPOConfig()).validate()
+        self.algo = cfg.algorithm
+        self.ctx = ctx = AgentContext(
+            env, seed=seed, device=device, target_return=target_return, eval_every=eval_every,
+            eval_episodes=eval_episodes, run_dir=run_dir, checkpoint_every=checkpoint_every, progress=progress,
+            tensorboard=tensorboard)
+        self.task, self.env, self.device = ctx.task, ctx.env, ctx.device
+        init_seed, act_seed, update_seed, env_seed = seed_streams(ctx.seed, 4)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(init_seed)
+            self.policy = GaussianPolicy(
+                ctx.obs_dim, ctx.act_dim, cfg.hidden_sizes, cfg.activation, squash=cfg.policy == "tanh-gaussian",
+                state_log_std=cfg.log_std == "state", log_std_init=cfg.log_std_init).to(self.device)
+            self.value_fn = ValueFunction(ctx.obs_dim, cfg.hidden_sizes, cfg.activation).to(self.device)
+        self.learner = PPOLearner(self.policy, self.value_fn, cfg)
+        self.rollout = Rollout(cfg.rollout_steps, ctx.obs_dim, ctx.act_dim, self.device)
+        self.runner = EnvRunner(self.env, env_seed % 2**31, ctx.scaler)
+        self.act_generator = torch.Generator(device=self.device).manual_seed(act_seed)
+        self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
+        self.loop = PPOLoopState()
+        self.last_terms: dict[str, float] = {}
+
+    # -- what the session and the CLI read --------------------------------------------------------
+    @property
+    def env_steps(self) -> int:
+        return self.loop.env_steps
+
+    @property
+    def trainable_params(self) -> int:
+        return count_parameters(self.policy) + count_parameters(self.value_fn)
+
+    def run_config(self, total_steps: int | None = None) -> dict[str, Any]:
+        return self.ctx.run_config(self.algo, total_steps, self.config.to_dict())
+
+    def summary_extras(self) -> dict[str, Any]:
+        return {"gradient_steps": self.loop.gradient_steps}
+
+    def summary(self) -> dict[str, Any]:
+        return summarise(self)
+
+    # -- acting ------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def _act(self, obs: np.ndarray) -> tuple[torch.Tensor, float, float]:
+        """A sample from the behaviour policy: (stored sample, its log-probability, V(s))."""
+        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)[None]
+        mean, log_std = self.policy.distribution_params(obs_t)
+        noise = torch.randn(mean.shape, generator=self.act_generator, device=self.device)
+        sample = mean + log_std.exp() * noise
+        log_prob = self.policy.log_prob(mean, log_std, sample)
+        return sample[0], float(log_prob), float(self.value_fn(obs_t))
+
+    @torch.no_grad()
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Action(s) in the environment's units for one observation or a batch."""
+        obs = np.asarray(obs, dtype=np.float32)
+        single = obs.ndim == 1
+        obs_t = torch.as_tensor(obs[None] if single else obs, device=self.device)
+        if deterministic:
+            action = self.policy.deterministic(obs_t)
+        else:
+            mean, log_std = self.policy.distribution_params(obs_t)
+            noise = torch.randn(mean.shape, generator=self.act_generator, device=self.device)
+            action = self.policy.to_action(mean + log_std.exp() * noise)
+        env_action = self.ctx.scaler.to_env(action.cpu().numpy())
+        return env_action[0] if single else env_action
+
+    def evaluate(self, n_episodes: int | None = None) -> EvalResult:
+        return self.ctx.evaluate(lambda o: self.predict(o, deterministic=True), n_episodes)
+
+    # -- training ----------------------------------------------------------------------------------
+    def learn(self, total_steps: int) -> PPO:
+        """Train until ``total_steps`` environment steps have been taken (a last partial rollout is used)."""
+        with TrainingSession(self, total_steps, PROGRESS_FIELDS) as session:
+            self._session = session
+            while self.loop.env_steps < total_steps or self.loop.phase == "update":
+                if self.loop.phase == "collect":
+                    self._collect(total_steps)
+                else:
+                    self._update()
+        return self
+
+    def _collect(self, total_steps: int) -> None:
+        while not self.rollout.full and self.loop.env_steps < total_steps:
+            obs = self.runner.current_obs()
+            sample, log_prob, value = self._act(obs)
+            transition = self.runner.step(self.policy.to_action(sample).cpu().numpy())
+            self.rollout.add(obs, sample, log_prob, value, transition.reward, transition.next_obs,
+                             transition.terminated, transition.truncated)
+            self.loop.env_steps += 1
+            self._session.advance(1)
+        self.loop.phase = "update"
+
+    def _update(self) -> None:
+        cfg, rollout = self.config, self.rollout
+        n = rollout.size
+        with torch.no_grad():
+            rollout.set_next_values(self.value_fn(rollout.next_obs[:n]))
+            advantages, returns = generalized_advantages(
+                rollout.reward[:n], rollout.value[:n], rollout.next_value[:n], rollout.terminated[:n],
+                rollout.episode_end[:n], cfg.gamma, cfg.gae_lambda)
+            rollout.advantages[:n], rollout.returns[:n] = advantages, returns
+        terms = self.learner.update(rollout, self.update_generator)
+        rollout.clear()
+        self.loop.gradient_steps += int(terms.pop("gradient_steps"))
+        self.loop.rollouts += 1
+        self.loop.phase = "collect"
+        self.last_terms = terms
+        elapsed, steps = self._session.round_rate()
+        recent = list(self.runner.recent_returns)[-10:]
+        with torch.no_grad():
+            std = float(self.policy.distribution_params(rollout.obs[:1])[1].exp().mean())
+        row = {"env_steps": self.loop.env_steps, "gradient_steps": self.loop.gradient_steps,
+               "rollouts": self.loop.rollouts, "policy_loss": terms.get("policy"), "value_loss": terms.get("value"),
+               "entropy_loss": terms.get("entropy"), "approx_kl": terms.get("approx_kl"),
+               "clip_fraction": terms.get("clip_fraction"), "policy_std": std,
+               "train_episode_return": float(np.mean(recent)) if recent else None, "steps_per_s": steps / elapsed}
+        self._session.end_round(row, kl=f"{terms.get('approx_kl', 0.0):.4f}")
+
+    # -- persistence -------------------------------------------------------------------------------
+    def _state(self, include_buffer: bool) -> dict[str, Any]:
+        state = {
+            "algo": self.algo, "config": self.config.to_dict(), **self.ctx.state(),
+            "learner": self.learner.state_dict(), "loop": dataclasses.asdict(self.loop),
+            "runner": self.runner.state_dict(),
+            "rng": {"act": self.act_generator.get_state(), "update": self.update_generator.get_state()},
+        }
+        if include_buffer:
+            state["rollout"] = self.rollout.state_dict()
+        return state
+
+    def save(self, path: str | Path, include_buffer: bool = False) -> Path:
+        """Write the agent (and, for resuming, the partial rollout) atomically to ``path``."""
+        return save_checkpoint(self._state(include_buffer), path)
+
+    def restore(self, state: dict[str, Any]) -> None:
+        try:
+            self.ctx.restore(state)
+            self.learner.load_state_dict(state["learner"])
+            self.loop = PPOLoopState(**state["loop"])
+            self.runner.load_state_dict(state["runner"])
+            self.act_generator.set_state(state["rng"]["act"])
+            self.update_generator.set_state(state["rng"]["update"])
+            if "rollout" in state:
+                self.rollout.load_state_dict(state["rollout"])
+        except CheckpointError:
+            raise
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise CheckpointError(f"checkpoint does not fit this agent: {exc}") from exc
+
+    @classmethod
+    def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
+             run_dir: str | Path | None = None, progress: bool = True) -> PPO:
+        state = load_checkpoint(path)
+        if state.get("algo") not in ("ppo", "a2c"):
+            raise CheckpointError(f"{path} holds a {state.get('algo')!r} agent, not PPO or A2C")
+        task, kwargs = AgentContext.constructor_arguments(state, path)
+        try:
+            config = PPOConfig.from_dict(state["config"])
+        except KeyError as exc:
+            raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
+        agent = cls(env if env is not None else task, config, device=device,
+                    target_return=task.target_return if env is None else None, run_dir=run_dir,
+                    progress=progress, **kwargs)
+        agent.restore(state)
+        return agent
+
+    def close(self) -> None:
+        self.ctx.close()
