@@ -38,7 +38,7 @@ class TrainCommand(Generic[ConfigT]):
     algo: str = "siac"
     """Algorithm: siac, ppo or a2c (`siac train --algo ppo --help` lists its hyperparameters)."""
     preset: str = DEFAULT_PRESET
-    """Named configuration. siac: l1, l2, l5-no-mixed (default; l3-l5 need mixed exploration, not yet);
+    """Named configuration. siac: l1-l5 (Table II; l5, the full algorithm, is the default) or l5-no-mixed;
     ppo: ppo-a, ppo-b (default); a2c: a2c-a, a2c-b (default) — Table IV's variants."""
     total_steps: int = 300_000
     """Environment samplings to train for (random warm-up included, evaluation excluded)."""

@@ -11,7 +11,7 @@ import pytest
 
 from siac.cli import main
 
-TINY = ["--width", "16", "--warmup-steps", "64", "--round-steps", "50", "--iterations", "5",
+TINY = ["--preset", "l5-no-mixed", "--width", "16", "--warmup-steps", "64", "--round-steps", "50", "--iterations", "5",
         "--batch-size", "16", "--buffer-size", "1024", "--eval-episodes", "1", "--no-progress"]
 
 
@@ -43,7 +43,7 @@ def test_params_reports_table_v(capsys):
     (["train", "--env", "Pendulum-v1", "--width", "0"], "width"),
     (["train", "--env", "Pendulum-v1", "--tau", "1.5"], "tau must be in (0, 1)"),
     (["train", "--env", "Pendulum-v1", "--buffer-size", "10"], "buffer_size"),
-    (["train", "--env", "Pendulum-v1", "--preset", "l5"], "mixed on-off"),
+    (["train", "--env", "Pendulum-v1", "--helper-fit-steps", "0"], "helper_epochs, helper_fit_steps"),
     (["train", "--env", "Pendulum-v1", "--preset", "nope"], "unknown preset"),
     (["train", "--env", "Pendulum-v1", "--device", "cuda"], "CUDA"),
     (["train", "--env", "no_such_module:Env-v0"], "no_such_module"),

@@ -21,6 +21,8 @@ def final_return(seed: int, **overrides) -> float:
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_paper_preset_learns_pendulum(seed):
+    # Known to fail for seed 0 with the paper's eta = 5e-4 (mean return -957 at 20,000 samplings); with
+    # eta = 5e-3 a development seed reaches -400 by 8,024. See docs/results.md, "Pendulum".
     assert final_return(seed) >= -400.0
 
 

@@ -51,14 +51,17 @@ class EnvRunner:
         self.env, self.seed, self.scaler = env, seed, scaler
         self.episodes_started = 0
         self.obs: np.ndarray | None = None
+        self.episode_reset_seed: int | None = None  # the seed the current episode was reset with
         self.episode_return = 0.0
         self.episode_length = 0
         self.recent_returns: deque[float] = deque(maxlen=history)
         self.completed_episodes = 0
 
-    def reset(self) -> np.ndarray:
-        """Start a new episode (also used to cut the running one, e.g. on resume or at a round start)."""
-        obs, _ = self.env.reset(seed=episode_seed(self.seed, self.episodes_started))
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Start a new episode (also used to cut the running one, e.g. on resume or at a round start),
+        from the given reset seed or the next of this runner's own."""
+        self.episode_reset_seed = episode_seed(self.seed, self.episodes_started) if seed is None else int(seed)
+        obs, _ = self.env.reset(seed=self.episode_reset_seed)
         self.episodes_started += 1
         self.obs = np.asarray(obs, dtype=np.float32)
         self.episode_return, self.episode_length = 0.0, 0

@@ -104,9 +104,12 @@ class RunDirectory:
                 existing = yaml.safe_load(self.config_path.read_text()) or {}
             except yaml.YAMLError as exc:
                 raise RunDirectoryError(f"{self.config_path} is not valid YAML: {exc}") from exc
+            old_flat, new_flat = _flatten(existing), _flatten(config)
+            # Options added by a later version are absent from an older run's config.yaml: they take
+            # their defaults, which keep the older behaviour, so they do not make it another run.
             differing = sorted(
-                key for key in set(existing) | set(config)
-                if key not in RESUMABLE_KEYS and existing.get(key) != config.get(key)
+                key for key in old_flat
+                if key.split(".")[0] not in RESUMABLE_KEYS and old_flat[key] != new_flat.get(key, _MISSING)
             )
             if differing:
                 raise RunDirectoryError(
@@ -132,6 +135,19 @@ class RunDirectory:
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         _atomic_write_text(self.summary_path, json.dumps(summary, indent=2) + "\n")
+
+
+_MISSING = object()
+
+
+def _flatten(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in config.items():
+        if isinstance(value, dict) and value:
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = list(value) if isinstance(value, tuple) else value
+    return flat
 
 
 def sample_complexity(rows: list[dict[str, Any]], target: float | None) -> int | None:

@@ -68,17 +68,21 @@ class SessionAgent(Protocol):
 
 
 def git_commit() -> str | None:
-    """The commit of the checkout this package runs from, if it is one."""
+    """The commit of the checkout this package runs from, with ``-dirty`` if tracked files differ from it."""
+    here = Path(__file__).resolve().parent
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, cwd=here)
+        if out.returncode != 0 or not out.stdout.strip():
+            return None
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "."], capture_output=True, timeout=5,
+                               cwd=here.parent).returncode != 0
     except (OSError, subprocess.SubprocessError):
         return None
-    return (out.stdout.strip() or None) if out.returncode == 0 else None
+    return out.stdout.strip() + ("-dirty" if dirty else "")
 
 
-def summarise(agent: SessionAgent) -> dict[str, Any]:
-    """The contents of summary.json."""
+def summarise(agent: SessionAgent, commit: str | None = None) -> dict[str, Any]:
+    """The contents of summary.json; ``commit`` is the code the (last) session ran."""
     ctx = agent.ctx
     task, evaluations = ctx.task, ctx.evaluations
     return {
@@ -88,7 +92,7 @@ def summarise(agent: SessionAgent) -> dict[str, Any]:
         "trainable_params": agent.trainable_params, "wall_time_s": round(ctx.clock.wall_time_s, 2),
         "final_mean_return": evaluations[-1]["mean_return"] if evaluations else None,
         "best_mean_return": max((e["mean_return"] for e in evaluations), default=None),
-        "commit": git_commit(),
+        "commit": commit if commit is not None else git_commit(),
     }
 
 
@@ -99,6 +103,7 @@ class TrainingSession:
         self.title = title
         self._interrupt = GracefulInterrupt()
         self.last_eval: EvalResult | None = None
+        self.commit = git_commit()  # the code that runs now, not whatever is checked out at the end
 
     # -- opening and closing -------------------------------------------------------------------------
     def __enter__(self) -> TrainingSession:
@@ -209,7 +214,7 @@ class TrainingSession:
         agent, ctx = self.agent, self.agent.ctx
         if ctx.run_dir is None:
             return
-        ctx.run_dir.write_summary(summarise(agent))
+        ctx.run_dir.write_summary(summarise(agent, self.commit))
         if ctx.evaluations:
             from .plotting import plot_learning_curve
 

@@ -18,9 +18,10 @@ from siac import SIAC, SIACConfig
 from siac.core.checkpoint import load_checkpoint
 from siac.core.errors import CheckpointError, NonFiniteLossError, RunDirectoryError
 
-TINY = dict(width=16, warmup_steps=64, round_steps=50, iterations=10, batch_size=16, buffer_size=1024)
-TINY_ARGS = ["--width", "16", "--warmup-steps", "64", "--round-steps", "50", "--iterations", "10",
-             "--batch-size", "16", "--buffer-size", "1024"]
+TINY = dict(mixed_exploration=False, width=16, warmup_steps=64, round_steps=50, iterations=10, batch_size=16,
+            buffer_size=1024)
+TINY_ARGS = ["--preset", "l5-no-mixed", "--width", "16", "--warmup-steps", "64", "--round-steps", "50",
+             "--iterations", "10", "--batch-size", "16", "--buffer-size", "1024"]
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -56,10 +57,15 @@ def test_same_seed_same_actions_and_losses(tmp_path):
     a.learn(264)
     b.learn(264)
     assert_same_state(a, b)
-    rows_a = (tmp_path / "a" / "progress.csv").read_text().splitlines()
-    rows_b = (tmp_path / "b" / "progress.csv").read_text().splitlines()
-    strip = lambda rows: [",".join(r.split(",")[:-3]) for r in rows]  # noqa: E731 (timings differ)
-    assert strip(rows_a) == strip(rows_b)
+    import csv
+
+    timings = {"steps_per_s", "updates_per_s", "wall_time_s"}
+
+    def rows(run):
+        with (tmp_path / run / "progress.csv").open() as handle:
+            return [{k: v for k, v in r.items() if k not in timings} for r in csv.DictReader(handle)]
+
+    assert rows("a") == rows("b") and len(rows("a")) == 4
     c = tiny_agent(tmp_path / "c", seed=1)
     c.learn(264)
     assert not torch.equal(params_of(a)["mean_head.2.weight"], params_of(c)["mean_head.2.weight"])

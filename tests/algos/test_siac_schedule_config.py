@@ -38,10 +38,11 @@ def test_levels_are_cumulative():
         k: v for k, v in PRESETS["l5"].items() if k != "mixed_exploration"}
 
 
-@pytest.mark.parametrize("name", ["l3", "l4", "l5"])
-def test_mixed_levels_are_a_clear_error_for_now(name):
-    with pytest.raises(ConfigError, match="mixed on-off"):
-        preset(name).validate()
+@pytest.mark.parametrize("name", ["l1", "l2", "l3", "l4", "l5", "l5-no-mixed"])
+def test_every_level_is_valid_and_l5_is_the_default(name):
+    assert preset(name).validate()
+    assert SIACConfig().mixed_exploration and SIACConfig().batch_growth and SIACConfig().activation == "hardswish"
+    assert SIACConfig().helper_buffer_size == 2**14  # M_on, Table III
 
 
 @pytest.mark.parametrize("overrides, message", [

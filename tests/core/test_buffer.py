@@ -66,3 +66,30 @@ def test_state_dict_round_trip_keeps_ring_position():
         assert torch.equal(getattr(restored, key)[:8], getattr(buffer, key)[:8])
     with pytest.raises(ValueError, match="capacity"):
         ReplayBuffer(16, obs_dim=2, act_dim=1).load_state_dict(buffer.state_dict())
+
+
+def test_sampling_work_does_not_grow_with_the_buffer_fill():
+    """Structural: every tensor that sampling creates has O(batch) elements, whatever the fill."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Sizes(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.largest = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            out = func(*args, **(kwargs or {}))
+            for t in out if isinstance(out, (tuple, list)) else (out,):
+                if isinstance(t, torch.Tensor):
+                    self.largest = max(self.largest, t.numel())
+            return out
+
+    largest = []
+    for fill in (100, 50_000):
+        buffer = ReplayBuffer(50_000, obs_dim=4, act_dim=2)
+        buffer.obs[:fill] = 0.0
+        buffer.size = fill
+        with Sizes() as sizes:
+            buffer.sample(32, torch.Generator().manual_seed(0))
+        largest.append(sizes.largest)
+    assert largest[0] == largest[1] == 32 * 4

@@ -33,6 +33,14 @@ def test_prepare_resumes_same_run_and_refuses_another(tmp_path):
         run.prepare({**config, "seed": 1})
 
 
+def test_options_added_later_do_not_make_another_run(tmp_path):
+    run = RunDirectory(tmp_path / "run")
+    run.prepare({"algo": "siac", "siac": {"lr": 1e-4}})
+    assert run.prepare({"algo": "siac", "siac": {"lr": 1e-4, "new_option": 3}}) is False
+    with pytest.raises(RunDirectoryError, match=r"siac\.lr"):
+        run.prepare({"algo": "siac", "siac": {"lr": 2e-4, "new_option": 3}})
+
+
 def test_sample_complexity_is_the_first_evaluation_at_target():
     rows = [{"env_steps": "1000", "mean_return": "150"}, {"env_steps": "2000", "mean_return": "205"},
             {"env_steps": "3000", "mean_return": "190"}]

@@ -38,12 +38,12 @@ class PPOLearner:
         self.parameters = [*policy.parameters(), *value_fn.parameters()]
         self.optimizer = torch.optim.Adam(self.parameters, lr=cfg.lr)
 
-    def update(self, rollout: Rollout, generator: torch.Generator) -> dict[str, float]:
+    def update(self, rollout: Rollout, generator: torch.Generator, batch_size: int | None = None) -> dict[str, float]:
         """``epochs`` passes of shuffled minibatches; returns the mean of each term over all steps."""
         sums: dict[str, float] = {}
         steps = 0
         for _ in range(self.cfg.epochs):
-            for batch in rollout.minibatches(self.cfg.batch_size, generator):
+            for batch in rollout.minibatches(batch_size or self.cfg.batch_size, generator):
                 terms = minibatch_loss(self.policy, self.value_fn, batch, self.cfg)
                 self.optimizer.zero_grad(set_to_none=True)
                 terms["total"].backward()

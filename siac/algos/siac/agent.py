@@ -31,7 +31,7 @@ from siac.core.buffer import ReplayBuffer
 from siac.core.checkpoint import decode_numpy_rng_state, encode_numpy_rng_state, load_checkpoint, save_checkpoint
 from siac.core.context import AgentContext, seed_streams
 from siac.core.distributions import tanh_gaussian_sample
-from siac.core.envs import TaskSpec
+from siac.core.envs import TaskSpec, make_env
 from siac.core.errors import CheckpointError, ConfigError, NonFiniteLossError
 from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
@@ -39,6 +39,7 @@ from siac.core.nn import count_parameters
 from siac.core.session import RunClock, TrainingInterrupted, TrainingSession, summarise
 
 from .config import SIACConfig
+from .helper import HelperSettings, MixedExplorationHelper, helper_switch
 from .learner import SIACLearner, UpdateHyper
 from .networks import IntegratedNetwork
 from .schedule import growth_schedule
@@ -48,7 +49,9 @@ PROGRESS_FIELDS = [
     "env_steps", "updates", "rounds", "critic_loss", "actor_objective", "reliability", "reliability_mean",
     "loss_average",
     "alpha", "entropy", "q_mean", "batch_size", "iterations", "rho", "round_reward", "exploration_reward",
-    "best_exploration_reward", "train_episode_return", "steps_per_s", "updates_per_s", "wall_time_s",
+    "best_exploration_reward", "train_episode_return", "steps_per_s", "updates_per_s", "helper_enabled",
+    "siac_samples", "helper_round_samples", "helper_samples", "helper_fit_kl", "helper_policy_loss", "helper_approx_kl",
+    "wall_time_s",
 ]
 
 
@@ -71,6 +74,8 @@ class LoopState:
     exploration_reward: float = 0.0  # R, Algorithm 1 line 18
     best_exploration_reward: float = 0.0  # R*
     low_reliability_rounds: int = 0
+    round_helper_steps: int = 0  # the helper's samplings in this round
+    helper_update_due: bool = False
 
 
 class SIAC:
@@ -100,7 +105,8 @@ class SIAC:
             tensorboard=tensorboard)
         self.task, self.env, self.device = ctx.task, ctx.env, ctx.device
         self.obs_dim, self.act_dim, self.scaler = ctx.obs_dim, ctx.act_dim, ctx.scaler
-        init_seed, act_seed, update_seed, warmup_seed, env_seed = seed_streams(ctx.seed, 5)
+        (init_seed, act_seed, update_seed, warmup_seed, env_seed, helper_init_seed, helper_seed,
+         helper_env_seed) = seed_streams(ctx.seed, 8)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(init_seed)
             net = self._build_network().to(self.device)
@@ -120,6 +126,16 @@ class SIAC:
         self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
         self.warmup_rng = np.random.default_rng(warmup_seed)
         self.loop = LoopState()
+        self.helper: MixedExplorationHelper | None = None
+        if cfg.mixed_exploration:
+            settings = HelperSettings(
+                hidden_sizes=cfg.helper_hidden_sizes, lr=cfg.helper_lr, epochs=cfg.helper_epochs,
+                buffer_size=cfg.helper_buffer_size, fit_steps=cfg.helper_fit_steps,
+                fit_batch_size=cfg.helper_fit_batch_size, fit_lr=cfg.helper_fit_lr, gamma=cfg.gamma)
+            helper_runner = EnvRunner(make_env(self.task), helper_env_seed % 2**31, self.scaler)
+            self.helper = MixedExplorationHelper(self.obs_dim, self.act_dim, helper_runner, settings, self.device,
+                                                 helper_init_seed)
+        self.helper_generator = torch.Generator(device=self.device).manual_seed(helper_seed)
         self.last_terms: dict[str, float] = {}
 
     @property
@@ -216,13 +232,22 @@ class SIAC:
             loop.phase = "explore"
 
     def _explore(self, total_steps: int) -> None:
-        """Part I (lines 8-13): T steps of the stochastic policy, then R, R* and phi* (lines 18-25)."""
-        cfg, loop = self.config, self.loop
+        """Part I (lines 8-17): T steps of the stochastic policy — and, while it is enabled, T steps of the
+        helper beside it — then R, the helper switch, R* and phi* (lines 18-25)."""
+        cfg, loop, helper = self.config, self.loop, self.helper
+        helping = helper is not None and helper.enabled
         if loop.round_step == 0:
-            loop.round_length = min(cfg.round_steps, total_steps - loop.env_steps)
+            budget = total_steps - loop.env_steps
+            loop.round_length = min(cfg.round_steps, (budget + 1) // 2 if helping else budget)
             loop.round_reward_sum = 0.0
+            loop.round_helper_steps = 0
             if cfg.reset_each_round:
                 self.runner.reset()
+            if helping:
+                # Line 10: empty D_on; the helper starts from SIAC's initial state s_1 (the same reset seed).
+                self.runner.current_obs()
+                helper.start_round(self.runner.episode_reset_seed)
+                helper.rounds_enabled += 1
         while loop.round_step < loop.round_length:
             action = self._policy_action(self.runner.current_obs()[None], deterministic=False)[0]
             if not np.all(np.isfinite(action)):
@@ -231,13 +256,27 @@ class SIAC:
             loop.round_reward_sum += transition.reward
             loop.round_step += 1
             self._store(transition)
-        # Line 18: R <- kappa * (mean per-step reward of this round) + (1 - kappa) * R.
+            if helping and loop.env_steps < total_steps:
+                # Lines 15-17: the helper's transition goes into the shared buffer and into D_on.
+                self._store(helper.step(self.helper_generator))
+                loop.round_helper_steps += 1
+        # Line 18: R <- kappa * (mean per-step reward of SIAC's own steps) + (1 - kappa) * R.
         round_mean = loop.round_reward_sum / max(loop.round_length, 1)
         loop.exploration_reward = cfg.kappa * round_mean + (1.0 - cfg.kappa) * loop.exploration_reward
-        if loop.exploration_reward >= loop.best_exploration_reward:
+        decision = helper_switch(helping, loop.exploration_reward, loop.best_exploration_reward)
+        if decision.update_best:
             # Lines 23-25 (else-branch): R* <- R, phi* <- phi, the parameters that produced this round.
             loop.best_exploration_reward = loop.exploration_reward
             self.best_params = {k: v.clone() for k, v in self.net.state_dict().items()}
+        loop.helper_update_due = False
+        if helper is not None:
+            if decision.fit:  # line 21, on the disabled -> enabled switch only
+                helper.fit(self.net, self.best_params, self.learner.alpha, self.buffer, self.helper_generator)
+            if not decision.enable:
+                helper.on_policy_buffer.clear()
+            # Line 37: the helper learns in Part II of a round it explored in and stays enabled for.
+            loop.helper_update_due = helping and decision.enable
+            helper.enabled = decision.enable
         # Line 27: rho, K and N from the buffer fill, once per round.
         loop.rho, loop.iterations, loop.batch_size = growth_schedule(
             len(self.buffer), self.buffer.capacity, cfg.iterations, cfg.batch_size, cfg.batch_growth)
@@ -263,6 +302,11 @@ class SIAC:
             loop.round_update += 1
             loop.updates += 1
             self._session.check_interrupt()
+        self._helper_terms: dict[str, float] = {}
+        if self.helper is not None and loop.helper_update_due:
+            # Lines 37-38, once per round after SIAC's K iterations: PPO epochs over D_on.
+            self._helper_terms = self.helper.update(self.helper_generator, loop.batch_size)
+            loop.helper_update_due = False
         self._end_round()
 
     def _end_round(self) -> None:
@@ -304,11 +348,26 @@ class SIAC:
             "train_episode_return": float(np.mean(recent)) if recent else None,
             "steps_per_s": steps / elapsed, "updates_per_s": loop.iterations / elapsed,
         }
-        session.end_round(row, lam=f"{reliability:.3f}", alpha=f"{self.learner.alpha:.3f}")
+        helper = self.helper
+        if helper is not None:
+            helper_terms = getattr(self, "_helper_terms", {})
+            row.update({"helper_enabled": int(helper.enabled), "siac_samples": loop.env_steps - helper.samples,
+                        "helper_round_samples": loop.round_helper_steps,
+                        "helper_samples": helper.samples, "helper_fit_kl": helper.last_fit.get("fit_kl"),
+                        "helper_policy_loss": helper_terms.get("policy"),
+                        "helper_approx_kl": helper_terms.get("approx_kl")})
+        shown = {"lam": f"{reliability:.3f}", "alpha": f"{self.learner.alpha:.3f}"}
+        if helper is not None:
+            shown["helper"] = "on" if helper.enabled else "off"
+        session.end_round(row, **shown)
 
     # -- persistence -------------------------------------------------------------------------------
     def summary_extras(self) -> dict[str, Any]:
-        return {"updates": self.loop.updates}
+        extras: dict[str, Any] = {"updates": self.loop.updates}
+        if self.helper is not None:
+            extras.update(helper_samples=self.helper.samples, helper_rounds_enabled=self.helper.rounds_enabled,
+                          helper_fits=self.helper.fits)
+        return extras
 
     def summary(self) -> dict[str, Any]:
         """What summary.json holds: sample complexity to the target, totals, the commit."""
@@ -323,8 +382,10 @@ class SIAC:
             "best_params": self.best_params,
             "loop": dataclasses.asdict(self.loop),
             "runner": self.runner.state_dict(),
+            "helper": None if self.helper is None else self.helper.state_dict(),
             "rng": {
                 "act": self.act_generator.get_state(), "update": self.update_generator.get_state(),
+                "helper": self.helper_generator.get_state(),
                 "warmup": encode_numpy_rng_state(self.warmup_rng.bit_generator.state),
             },
         }
@@ -348,6 +409,10 @@ class SIAC:
             self.best_params = {k: v.to(self.device) for k, v in state["best_params"].items()}
             self.loop = LoopState(**{k: v for k, v in loop.items() if k not in clock_fields})
             self.runner.load_state_dict(state["runner"])
+            if self.helper is not None and state.get("helper") is not None:
+                self.helper.load_state_dict(state["helper"])
+            if "helper" in state["rng"]:
+                self.helper_generator.set_state(state["rng"]["helper"])
             self.act_generator.set_state(state["rng"]["act"])
             self.update_generator.set_state(state["rng"]["update"])
             self.warmup_rng.bit_generator.state = decode_numpy_rng_state(state["rng"]["warmup"])
@@ -379,6 +444,8 @@ class SIAC:
 
     def close(self) -> None:
         self.ctx.close()
+        if self.helper is not None:
+            self.helper.runner.env.close()
 
 
 __all__ = ["SIAC", "TrainingInterrupted", "LoopState"]

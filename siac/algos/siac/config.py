@@ -63,8 +63,22 @@ class SIACConfig:
     """Initialisation: 'orthogonal' output layers (authors' code), 'normal' (literal N(0,1)), 'default'."""
     batch_growth: bool = True
     """Grow batch size and iterations with the buffer fill, rho = 1 + B/M (Section VI-B; level L5)."""
-    mixed_exploration: bool = False
+    mixed_exploration: bool = True
     """Mixed on-off policy exploration with a PPO helper (Section V; levels L3 and up)."""
+    helper_buffer_size: int = 2**14
+    """Capacity M_on of the helper's on-policy buffer D_on (Table III)."""
+    helper_hidden_sizes: tuple[int, ...] = (512, 512, 256)
+    """Widths of the helper's policy and value MLPs (Table IV's PPO (a))."""
+    helper_lr: float = 2e-4
+    """The helper's PPO learning rate (Table IV's PPO (a))."""
+    helper_epochs: int = 10
+    """PPO epochs over D_on per round (minibatches of SIAC's current N)."""
+    helper_fit_steps: int = 2000
+    """Adam steps of the fit to phi* when the helper is switched on."""
+    helper_fit_batch_size: int = 256
+    """States from the shared buffer per fit step."""
+    helper_fit_lr: float = 1e-3
+    """Learning rate of the fit to phi*."""
     actor_q_source: Literal["online-detached", "target"] = "online-detached"
     """Critic used inside J: the online critic path with its parameters frozen, or the target network."""
     reset_each_round: bool = False
@@ -112,14 +126,18 @@ class SIACConfig:
                 f"({2 * self.batch_size} = 2 x batch_size, reached when the buffer is full)",
             ),
         ]
+        checks += [
+            (self.helper_buffer_size >= self.round_steps,
+             f"helper_buffer_size ({self.helper_buffer_size}) must hold one round ({self.round_steps} steps)"),
+            (len(self.helper_hidden_sizes) >= 1 and all(h >= 1 for h in self.helper_hidden_sizes),
+             f"helper_hidden_sizes must be positive widths, got {self.helper_hidden_sizes}"),
+            (self.helper_lr > 0 and self.helper_fit_lr > 0, "helper learning rates must be positive"),
+            (self.helper_epochs >= 1 and self.helper_fit_steps >= 1 and self.helper_fit_batch_size >= 1,
+             "helper_epochs, helper_fit_steps and helper_fit_batch_size must be >= 1"),
+        ]
         for ok, message in checks:
             if not ok:
                 raise ConfigError(message)
-        if self.mixed_exploration:
-            raise ConfigError(
-                "mixed on-off policy exploration (levels L3-L5) is not available yet; "
-                "use --preset l5-no-mixed, l2 or l1"
-            )
         return self
 
     def resolved_target_entropy(self, act_dim: int) -> float:
@@ -130,7 +148,9 @@ class SIACConfig:
         return float(self.target_entropy)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        values = dataclasses.asdict(self)
+        values["helper_hidden_sizes"] = list(self.helper_hidden_sizes)
+        return values
 
     @classmethod
     def from_dict(cls, values: dict) -> SIACConfig:
@@ -138,6 +158,9 @@ class SIACConfig:
         unknown = sorted(set(values) - known)
         if unknown:
             raise ConfigError(f"unknown SIAC config fields: {', '.join(unknown)}")
+        values = dict(values)
+        if "helper_hidden_sizes" in values:
+            values["helper_hidden_sizes"] = tuple(values["helper_hidden_sizes"])
         return cls(**values)
 
 
@@ -152,14 +175,14 @@ PRESETS: dict[str, dict] = {
     "l5-no-mixed": dict(internal="densenet", activation="hardswish", batch_growth=True,
                         mixed_exploration=False),
 }
-DEFAULT_PRESET = "l5-no-mixed"
+DEFAULT_PRESET = "l5"
 PRESET_DESCRIPTIONS = {
     "l1": "integrated network with a 2-layer MLP internal network + adaptive objective (ReLU)",
     "l2": "L1 with the DenseNet-like internal network",
-    "l3": "L2 + mixed on-off policy exploration (not available yet)",
-    "l4": "L3 + hard-swish (not available yet)",
-    "l5": "L4 + batch-size and iteration growth: the full paper algorithm (not available yet)",
-    "l5-no-mixed": "everything of L5 except mixed exploration (default)",
+    "l3": "L2 + mixed on-off policy exploration with the PPO helper",
+    "l4": "L3 + hard-swish",
+    "l5": "L4 + batch-size and iteration growth: the full paper algorithm (default)",
+    "l5-no-mixed": "everything of L5 except mixed exploration",
 }
 
 
