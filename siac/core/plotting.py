@@ -74,7 +74,11 @@ def _finish(fig: Figure, ax: Axes, out_png: Path, title: str, target: float | No
     ax.set_xlabel(X_LABEL)
     ax.set_ylabel(Y_LABEL)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
+    handles, labels = ax.get_legend_handles_labels()
+    if len(handles) > 3:  # many curves: keep the legend off the data, below the axes
+        fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize="small")
+    else:
+        ax.legend(loc="best")
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, format="png")
