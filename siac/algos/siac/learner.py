@@ -202,3 +202,70 @@ class SIACLearner:
         optimizer.exp_avg_sq = [t.to(device) for t in optimizer.exp_avg_sq]
         self.state.optimizer = optimizer
         self.state.loss_average = state["loss_average"].to(device).clone()
+
+
+# -- many seeds at once ------------------------------------------------------------------------------
+def stack_states(states: list[LearnerState]) -> LearnerState:
+    """One state whose every tensor has a leading seed dimension. The seeds must have taken the same number
+    of optimizer steps (Adam's bias correction is shared); group them by step count otherwise."""
+    steps = {s.optimizer.step for s in states}
+    if len(steps) != 1:
+        raise ValueError(f"seeds with different optimizer step counts {sorted(steps)} cannot share an update")
+    first = states[0]
+    optimizer = AdamState(
+        exp_avg=[torch.stack(t) for t in zip(*(s.optimizer.exp_avg for s in states), strict=True)],
+        exp_avg_sq=[torch.stack(t) for t in zip(*(s.optimizer.exp_avg_sq for s in states), strict=True)],
+        step=first.optimizer.step, betas=first.optimizer.betas, eps=first.optimizer.eps, lrs=list(first.optimizer.lrs))
+    return LearnerState(
+        params={k: torch.stack([s.params[k] for s in states]) for k in first.params},
+        target_params={k: torch.stack([s.target_params[k] for s in states]) for k in first.target_params},
+        log_alpha=torch.stack([s.log_alpha for s in states]),
+        optimizer=optimizer,
+        loss_average=torch.stack([s.loss_average for s in states]),
+    )
+
+
+def unstack_into(stacked: LearnerState, states: list[LearnerState]) -> None:
+    """Copy seed i of ``stacked`` back into ``states[i]`` (in place, so modules sharing storage see it)."""
+    with torch.no_grad():
+        for i, state in enumerate(states):
+            for k, v in state.params.items():
+                v.copy_(stacked.params[k][i])
+            for k, v in state.target_params.items():
+                v.copy_(stacked.target_params[k][i])
+            state.log_alpha.copy_(stacked.log_alpha[i])
+            for own, many in zip(state.optimizer.exp_avg, stacked.optimizer.exp_avg, strict=True):
+                own.copy_(many[i])
+            for own, many in zip(state.optimizer.exp_avg_sq, stacked.optimizer.exp_avg_sq, strict=True):
+                own.copy_(many[i])
+            state.optimizer.step = stacked.optimizer.step
+            state.loss_average = stacked.loss_average[i].clone()
+
+
+def siac_update_many(
+    net: IntegratedNetwork,
+    state: LearnerState,
+    batch: Batch,
+    noise_next: torch.Tensor,
+    noise_pi: torch.Tensor,
+    hp: UpdateHyper,
+) -> LossTerms:
+    """:func:`siac_update` for S seeds at once: every tensor of ``state``, ``batch`` and the noise has a
+    leading seed dimension, and the seeds' losses and gradients are computed by one vectorised call
+    (``torch.func.vmap``), so each seed gets exactly the update it would get alone."""
+    alpha = state.log_alpha.exp().detach()
+    target = torch.func.vmap(compute_target, in_dims=(None, 0, 0, 0, 0, None))(
+        net, state.target_params, batch, noise_next, alpha, hp.gamma)
+    grads, terms = torch.func.vmap(
+        grad(_objective, argnums=(0, 1), has_aux=True), in_dims=(0, 0, None, 0, 0, 0, 0, 0, None),
+        randomness="error",
+    )(state.params, state.log_alpha, net, state.target_params, batch, target, noise_pi, state.loss_average, hp)
+    param_grads, alpha_grad = grads
+    names = list(state.params)
+    with torch.no_grad():
+        adam_step_([*(state.params[n] for n in names), state.log_alpha],
+                   [*(param_grads[n] for n in names), alpha_grad], state.optimizer)
+        torch._foreach_lerp_([state.target_params[n] for n in names], [state.params[n] for n in names],
+                             hp.polyak)
+        state.loss_average = terms["loss_average"]
+    return terms
