@@ -21,7 +21,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from siac.algos.siac.agent import SIAC
 from siac.algos.siac.config import preset
-from siac.algos.siac.learner import SIACLearner, UpdateHyper
+from siac.algos.siac.learner import SIACLearner, UpdateHyper, siac_update_many, stack_states
 from siac.algos.siac.networks import IntegratedNetwork
 from siac.algos.siac.schedule import growth_schedule
 from siac.core.types import Batch
@@ -121,6 +121,35 @@ def time_bare_gemms(calls: list[tuple[int, int, int]], repeats: int) -> float:
     return (time.perf_counter() - start) / repeats
 
 
+def seed_group_rates(n: int, updates: int, groups: tuple[int, ...]) -> dict[int, dict[str, float]]:
+    """Aggregate seed-updates/s of S seeds updated by one vectorised call, against S sequential updates."""
+    results = {}
+    for seeds in groups:
+        learners = []
+        for s in range(seeds):
+            torch.manual_seed(s)
+            learners.append(make_learner()[1])
+        gen = torch.Generator().manual_seed(2)
+        batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
+        for learner in learners:
+            learner.update(batch, noise[0], noise[1])
+        start = time.perf_counter()
+        for _ in range(updates):
+            for learner in learners:
+                learner.update(batch, noise[0], noise[1])
+        sequential = seeds * updates / (time.perf_counter() - start)
+        stacked = stack_states([learner.state for learner in learners])
+        many = Batch(*(x.expand(seeds, *x.shape).contiguous() for x in batch))
+        nn_, npi = (noise[i].expand(seeds, n, ACT).contiguous() for i in (0, 1))
+        siac_update_many(learners[0].net, stacked, many, nn_, npi, learners[0].hp)
+        start = time.perf_counter()
+        for _ in range(updates):
+            siac_update_many(learners[0].net, stacked, many, nn_, npi, learners[0].hp)
+        batched = seeds * updates / (time.perf_counter() - start)
+        results[seeds] = {"sequential_seed_updates_per_s": sequential, "batched_seed_updates_per_s": batched}
+    return results
+
+
 def acting_rate(steps: int) -> dict[str, float]:
     """Environment steps/s of the exploration phase: one observation -> one action -> env.step -> buffer."""
     agent = SIAC("LunarLanderContinuous-v3", preset("l5-no-mixed"), seed=100, progress=False)
@@ -162,6 +191,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--updates", type=int, default=100, help="timed updates per batch size")
     parser.add_argument("--acting-steps", type=int, default=3000)
+    parser.add_argument("--seed-groups", type=int, nargs="*", default=[1, 2, 4],
+                        help="numbers of seeds to update together (vectorised) at N=128")
     parser.add_argument("--json", type=str, default=None, help="also write the results to this file")
     args = parser.parse_args()
     if args.threads:
@@ -195,6 +226,13 @@ def main() -> None:
               f"{analytic['flops'] / 1e9:.3f}), {row['gflops_achieved']:.1f} GFLOP/s; same {len(recorder.calls)} "
               f"GEMMs as bare torch.mm: {gemm_rate:.1f} updates/s ({row['bare_gemm_gflops']:.1f} GFLOP/s); "
               f"ratio {ratio:.2f}")
+    if args.seed_groups:
+        groups = seed_group_rates(128, max(5, args.updates // 10), tuple(args.seed_groups))
+        results["seed_groups"] = groups
+        for seeds, row in groups.items():
+            print(f"{seeds} seed(s), N=128: {row['batched_seed_updates_per_s']:.1f} seed-updates/s vectorised, "
+                  f"{row['sequential_seed_updates_per_s']:.1f} one after another "
+                  f"(ratio {row['batched_seed_updates_per_s'] / row['sequential_seed_updates_per_s']:.2f})")
     acting = acting_rate(args.acting_steps)
     results["acting"] = acting
     print(f"exploration: {acting['steps_per_s']:.0f} env steps/s (policy {1e3 * acting['policy_s_per_step']:.2f} "

@@ -44,6 +44,9 @@ class TrainCommand(Generic[ConfigT]):
     """Environment samplings to train for (random warm-up included, evaluation excluded)."""
     seed: int = 0
     """Random seed. Seeds 0-49 are for reported results; use seeds >= 100 while developing."""
+    seeds: str | None = None
+    """Train several independent seeds in one process with batched updates, e.g. 0-7 or 0,3,5 (siac only);
+    each seed gets its own run directory: <out>/seed<i>, or the default directory of each seed."""
     out: Path | None = None
     """Run directory (default: runs/<env>/<algo>-<preset>-seed<seed>). An existing run of the same
     configuration is resumed from its last checkpoint."""
@@ -114,26 +117,58 @@ def _resolve_checkpoint(path: Path) -> Path:
     return path / "checkpoints" / "last.pt" if path.is_dir() else path
 
 
+def parse_seeds(text: str) -> list[int]:
+    """'0-3' -> [0, 1, 2, 3]; '0,4,7' -> [0, 4, 7]; ranges and lists can be mixed: '0-2,9'."""
+    seeds: list[int] = []
+    try:
+        for part in (p.strip() for p in text.split(",")):
+            if "-" in part:
+                low, high = (int(x) for x in part.split("-", 1))
+                if high < low:
+                    raise ValueError
+                seeds.extend(range(low, high + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise UserError(f"--seeds {text!r}: expected a range like 0-7 or a list like 0,3,5") from None
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise UserError(f"--seeds {text!r}: give each seed once")
+    return seeds
+
+
+def _default_out(args: TrainCommand, seed: int) -> Path:
+    return Path("runs") / args.env.replace(":", "_").replace("/", "_") / f"{args.algo}-{args.preset}-seed{seed}"
+
+
 def train(args: TrainCommand) -> int:
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     algorithm = get_algorithm(args.algo)
-    out = args.out or Path("runs") / args.env.replace(":", "_").replace("/", "_") / (
-        f"{args.algo}-{args.preset}-seed{args.seed}")
-    agent = algorithm.agent_class(
-        args.env, args.config, seed=args.seed, device=args.device, target_return=args.target,
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
+    if len(seeds) > 1 and args.algo != "siac":
+        raise UserError("--seeds trains several seeds in one process for --algo siac only")
+    outs = [(args.out / f"seed{s}" if args.out else _default_out(args, s)) if args.seeds is not None
+            else (args.out or _default_out(args, s)) for s in seeds]
+    agents = [algorithm.agent_class(
+        args.env, args.config, seed=s, device=args.device, target_return=args.target,
         eval_every=args.eval_every, eval_episodes=args.eval_episodes, run_dir=out,
-        checkpoint_every=args.checkpoint_every, progress=args.progress, tensorboard=args.tensorboard,
-    )
-    print(f"training {args.algo} ({args.preset}) on {agent.task.name}, seed {args.seed}, "
-          f"{agent.trainable_params:,} parameters -> {out}", file=sys.stderr)
+        checkpoint_every=args.checkpoint_every, progress=args.progress and i == 0, tensorboard=args.tensorboard,
+    ) for i, (s, out) in enumerate(zip(seeds, outs, strict=True))]
+    print(f"training {args.algo} ({args.preset}) on {agents[0].task.name}, seed(s) {', '.join(map(str, seeds))}, "
+          f"{agents[0].trainable_params:,} parameters each -> {', '.join(map(str, outs))}", file=sys.stderr)
     try:
-        agent.learn(args.total_steps)
+        if len(agents) == 1:
+            agents[0].learn(args.total_steps)
+        else:
+            from siac.algos.siac.group import SIACGroup
+
+            SIACGroup(agents).learn(args.total_steps)
     finally:
-        agent.close()
-    summary = agent.summary()
-    print(one_line_summary(summary))
-    print(f"learning curve: {out / 'learning_curve.png'}")
+        for agent in agents:
+            agent.close()
+    for agent, out in zip(agents, outs, strict=True):
+        print(one_line_summary(agent.summary()))
+        print(f"learning curve: {out / 'learning_curve.png'}")
     return 0
 
 

@@ -78,3 +78,29 @@ def test_help_comes_from_the_config_docstrings():
     assert result.returncode == 0
     assert "Rate tau of the critic-loss average" in result.stdout
     assert "--total-steps" in result.stdout and "--eval-every" in result.stdout
+
+
+def test_seeds_train_in_one_process_with_a_directory_each(tmp_path, capsys):
+    out = tmp_path / "group"
+    assert main(["train", "--env", "Pendulum-v1", "--seeds", "3-4", "--total-steps", "164", "--eval-every", "1000",
+                 "--out", str(out), *TINY]) == 0
+    printed = capsys.readouterr().out
+    assert "seed 3:" in printed and "seed 4:" in printed
+    assert json.loads((out / "seed3" / "summary.json").read_text())["seed"] == 3
+    assert json.loads((out / "seed4" / "summary.json").read_text())["seed"] == 4
+
+
+@pytest.mark.parametrize("text, seeds", [("0-3", [0, 1, 2, 3]), ("0,4,7", [0, 4, 7]), ("0-1,9", [0, 1, 9])])
+def test_parse_seeds(text, seeds):
+    from siac.cli import parse_seeds
+
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text", ["3-1", "a", "1,1", ""])
+def test_parse_seeds_refuses_nonsense(text):
+    from siac.cli import parse_seeds
+    from siac.core.errors import UserError
+
+    with pytest.raises(UserError):
+        parse_seeds(text)

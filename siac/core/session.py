@@ -137,7 +137,8 @@ class TrainingSession:
                 self.checkpoint()
                 self.finish()
                 return False
-            if issubclass(exc_type, Interrupted):
+            if issubclass(exc_type, (Interrupted, TrainingInterrupted)):
+                # Also when another session of the same process (a group of seeds) saw the Ctrl-C.
                 path = self.checkpoint()
                 self.finish()
                 raise TrainingInterrupted(path) from None

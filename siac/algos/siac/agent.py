@@ -37,6 +37,7 @@ from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters
 from siac.core.session import RunClock, TrainingInterrupted, TrainingSession, summarise
+from siac.core.types import Batch
 
 from .config import SIACConfig
 from .helper import HelperSettings, MixedExplorationHelper, helper_switch
@@ -286,22 +287,32 @@ class SIAC:
 
     def _update_phase(self) -> None:
         """Part II (lines 28-35): K updates on minibatches of N."""
-        loop = self.loop
+        while self.loop.round_update < self.loop.iterations:
+            batch, noise_next, noise_pi = self._update_inputs()
+            self._record_update(self.learner.update(batch, noise_next, noise_pi))
+            self._session.check_interrupt()
+        self._finish_update_phase()
+
+    def _update_inputs(self) -> tuple[Batch, torch.Tensor, torch.Tensor]:
+        """Line 29: a minibatch of N from the replay buffer and the update's noise, from this seed's stream."""
+        n, a = self.loop.batch_size, self.act_dim
+        batch = self.buffer.sample(n, self.update_generator)
+        noise = torch.randn((2, n, a), generator=self.update_generator, device=self.device)
+        return batch, noise[0], noise[1]
+
+    def _record_update(self, terms: dict[str, torch.Tensor]) -> None:
         sums = getattr(self, "_round_sums", None)
         if sums is None:
             sums = self._round_sums = {}
-        n, a = loop.batch_size, self.act_dim
-        while loop.round_update < loop.iterations:
-            batch = self.buffer.sample(n, self.update_generator)
-            noise = torch.randn((2, n, a), generator=self.update_generator, device=self.device)
-            terms = self.learner.update(batch, noise[0], noise[1])
-            for key in ("critic", "actor", "reliability", "loss_average", "q"):
-                value = terms[key].detach().mean()
-                sums[key] = sums[key] + value if key in sums else value
-            sums["entropy"] = sums.get("entropy", 0.0) - terms["log_prob"].mean()
-            loop.round_update += 1
-            loop.updates += 1
-            self._session.check_interrupt()
+        for key in ("critic", "actor", "reliability", "loss_average", "q"):
+            value = terms[key].detach().mean()
+            sums[key] = sums[key] + value if key in sums else value
+        sums["entropy"] = sums.get("entropy", 0.0) - terms["log_prob"].mean()
+        self.loop.round_update += 1
+        self.loop.updates += 1
+
+    def _finish_update_phase(self) -> None:
+        loop = self.loop
         self._helper_terms: dict[str, float] = {}
         if self.helper is not None and loop.helper_update_due:
             # Lines 37-38, once per round after SIAC's K iterations: PPO epochs over D_on.
