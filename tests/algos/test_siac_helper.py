@@ -52,7 +52,8 @@ def _helper_and_buffer(fit_steps: int):
     task = resolve_task("Pendulum-v1")
     env = make_env(task)
     runner = EnvRunner(env, 0, ActionScaler(env.action_space))
-    helper = MixedExplorationHelper(3, 1, runner, HelperSettings(hidden_sizes=(64, 64), fit_steps=fit_steps),
+    helper = MixedExplorationHelper(3, 1, runner, HelperSettings(hidden_sizes=(64, 64), fit_steps=fit_steps,
+                                                                 value_samples=1),
                                     torch.device("cpu"), init_seed=0)
     buffer = ReplayBuffer(4096, 3, 1)
     rng = np.random.default_rng(0)
@@ -66,8 +67,11 @@ def _helper_and_buffer(fit_steps: int):
 def test_fit_brings_the_helper_within_002_nats_of_phi_star():
     torch.manual_seed(0)
     net = IntegratedNetwork(3, 1, width=64)
+    with torch.no_grad():  # a policy whose mean and spread vary with the state, not a near-constant one
+        net.mean_head[-1].weight.mul_(8)
+        net.log_std_head[-1].weight.mul_(8)
     best = {k: v.clone() for k, v in net.state_dict().items()}
-    helper, buffer = _helper_and_buffer(fit_steps=1500)
+    helper, buffer = _helper_and_buffer(fit_steps=600)
     gen = torch.Generator().manual_seed(0)
     held_out = buffer.sample(1000, torch.Generator().manual_seed(123)).obs
     assert helper.kl_to(net, best, held_out) > 0.02  # an unfitted helper fails the check
