@@ -135,6 +135,12 @@ def siac_update(
         state.params, state.log_alpha, net, state.target_params, batch, target, noise_pi,
         state.loss_average, hp,
     )
+    _apply_step(state, grads, terms["loss_average"], hp)
+    return terms
+
+
+def _apply_step(state: LearnerState, grads, loss_average: torch.Tensor, hp: UpdateHyper) -> None:
+    """Line 34's step (Adam on phi and log alpha), line 35's Polyak update of phi', and the new L-bar."""
     param_grads, alpha_grad = grads
     names = list(state.params)
     with torch.no_grad():
@@ -143,8 +149,7 @@ def siac_update(
         # Line 35: phi' <- eta phi + (1 - eta) phi'.
         torch._foreach_lerp_([state.target_params[n] for n in names], [state.params[n] for n in names],
                              hp.polyak)
-        state.loss_average = terms["loss_average"]
-    return terms
+        state.loss_average = loss_average
 
 
 class SIACLearner:
@@ -260,12 +265,5 @@ def siac_update_many(
         grad(_objective, argnums=(0, 1), has_aux=True), in_dims=(0, 0, None, 0, 0, 0, 0, 0, None),
         randomness="error",
     )(state.params, state.log_alpha, net, state.target_params, batch, target, noise_pi, state.loss_average, hp)
-    param_grads, alpha_grad = grads
-    names = list(state.params)
-    with torch.no_grad():
-        adam_step_([*(state.params[n] for n in names), state.log_alpha],
-                   [*(param_grads[n] for n in names), alpha_grad], state.optimizer)
-        torch._foreach_lerp_([state.target_params[n] for n in names], [state.params[n] for n in names],
-                             hp.polyak)
-        state.loss_average = terms["loss_average"]
+    _apply_step(state, grads, terms["loss_average"], hp)
     return terms
