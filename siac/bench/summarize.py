@@ -9,6 +9,7 @@ grouped by ``--label`` (default: algo and env of each run) in the order given.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 from pathlib import Path
 
@@ -19,28 +20,51 @@ from siac.core.plotting import plot_runs
 
 
 def load_run(path: Path) -> dict:
+    """A run's summary.json, or — for a run still in progress — the same fields from its config.yaml and
+    evaluations.csv, marked ``in_progress``."""
     summary_path = path / "summary.json"
-    if not summary_path.is_file():
-        raise SystemExit(f"error: {path} has no summary.json (is it a run directory?)")
-    summary = json.loads(summary_path.read_text())
+    if summary_path.is_file():
+        summary = json.loads(summary_path.read_text())
+        summary["in_progress"] = False
+    elif (path / "config.yaml").is_file() and (path / "evaluations.csv").is_file():
+        import yaml
+
+        from siac.core.rundir import sample_complexity
+
+        config = yaml.safe_load((path / "config.yaml").read_text())
+        rows = list(csv.DictReader((path / "evaluations.csv").open()))
+        if not rows:
+            raise SystemExit(f"error: {path} has no evaluations yet")
+        returns = [float(r["mean_return"]) for r in rows]
+        summary = {"env_id": config["env_id"], "algo": config["algo"], "seed": config["seed"],
+                   "target_return": config["target_return"],
+                   "sample_complexity": sample_complexity(rows, config["target_return"]),
+                   "total_env_steps": int(rows[-1]["env_steps"]), "final_mean_return": returns[-1],
+                   "best_mean_return": max(returns), "wall_time_s": float(rows[-1]["wall_time_s"]),
+                   "in_progress": True}
+    else:
+        raise SystemExit(f"error: {path} is not a run directory (no summary.json, or config.yaml and evaluations.csv)")
     summary["path"] = path
     return summary
 
 
 def summary_table(runs: list[dict]) -> str:
-    lines = ["| seed | samplings | sample complexity | final return | best return | wall time (h) |",
+    lines = ["| seed | samplings | sample complexity | last evaluation | best evaluation | wall time (h) |",
              "|---|---|---|---|---|---|"]
     for run in runs:
         sc = run["sample_complexity"]
+        steps = f"{run['total_env_steps']:,}" + (" (in progress)" if run.get("in_progress") else "")
         lines.append(
-            f"| {run['seed']} | {run['total_env_steps']:,} | {'not reached' if sc is None else f'{sc:,}'} | "
+            f"| {run['seed']} | {steps} | {'not reached' if sc is None else f'{sc:,}'} | "
             f"{run['final_mean_return']:.1f} | {run['best_mean_return']:.1f} | {run['wall_time_s'] / 3600:.2f} |")
     reached = [r["sample_complexity"] for r in runs]
     budgets = [r["total_env_steps"] for r in runs]
     n_reached = sum(r is not None for r in reached)
     lines.append("")
     lines.append(f"target {runs[0]['target_return']}: reached by {n_reached} of {len(runs)} seeds.")
-    if n_reached:
+    if any(r.get("in_progress") for r in runs):
+        lines.append("(statistics over seeds once every run has finished)")
+    elif n_reached:
         values = censored_sample_complexity(reached, budgets)
         low, high = bootstrap_ci(values)
         lines.append(f"mean sample complexity (unreached seeds counted at their budget, a lower bound): "

@@ -38,3 +38,14 @@ def test_summarize_runs(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "reached by 1 of 2 seeds" in out and "not reached" in out and "3,000" in out
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_summarize_a_run_in_progress(tmp_path, capsys):
+    run = tmp_path / "live"
+    run.mkdir()
+    (run / "config.yaml").write_text("algo: siac\nenv_id: Pendulum-v1\nseed: 7\ntarget_return: -400.0\n")
+    (run / "evaluations.csv").write_text(
+        "env_steps,mean_return,std_return,n_episodes,wall_time_s\n1000,-900,10,5,1\n2000,-350,10,5,2\n")
+    assert main([str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "2,000 (in progress)" in out and "| 7 |" in out and "2,000 |" in out
