@@ -3,11 +3,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from siac.core.configs import config_from_dict, config_to_dict, raise_first_failure
 from siac.core.errors import ConfigError
 
 
@@ -65,26 +65,15 @@ class PPOConfig:
             (self.ent_coef >= 0 and self.vf_coef >= 0, "ent_coef and vf_coef must be >= 0"),
             (self.max_grad_norm > 0, f"max_grad_norm must be positive, got {self.max_grad_norm}"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(message)
+        raise_first_failure(checks)
         return self
 
     def to_dict(self) -> dict:
-        values = dataclasses.asdict(self)
-        values["hidden_sizes"] = list(self.hidden_sizes)
-        return values
+        return config_to_dict(self)
 
     @classmethod
     def from_dict(cls, values: dict) -> PPOConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ConfigError(f"unknown PPO config fields: {', '.join(unknown)}")
-        values = dict(values)
-        if "hidden_sizes" in values:
-            values["hidden_sizes"] = tuple(values["hidden_sizes"])
-        return cls(**values)
+        return config_from_dict(cls, values, "PPO")
 
 
 #: Table IV. (a) is for the harder tasks, (b) for the easier ones; A2C makes one step per rollout.

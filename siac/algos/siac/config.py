@@ -5,11 +5,11 @@ Every field's docstring becomes its ``--help`` text on the command line.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
 
+from siac.core.configs import config_from_dict, config_to_dict, raise_first_failure
 from siac.core.errors import ConfigError
 from siac.core.nn import Activation, InitScheme
 
@@ -135,9 +135,7 @@ class SIACConfig:
             (self.helper_epochs >= 1 and self.helper_fit_steps >= 1 and self.helper_fit_batch_size >= 1,
              "helper_epochs, helper_fit_steps and helper_fit_batch_size must be >= 1"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(message)
+        raise_first_failure(checks)
         return self
 
     def resolved_target_entropy(self, act_dim: int) -> float:
@@ -148,20 +146,11 @@ class SIACConfig:
         return float(self.target_entropy)
 
     def to_dict(self) -> dict:
-        values = dataclasses.asdict(self)
-        values["helper_hidden_sizes"] = list(self.helper_hidden_sizes)
-        return values
+        return config_to_dict(self)
 
     @classmethod
     def from_dict(cls, values: dict) -> SIACConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ConfigError(f"unknown SIAC config fields: {', '.join(unknown)}")
-        values = dict(values)
-        if "helper_hidden_sizes" in values:
-            values["helper_hidden_sizes"] = tuple(values["helper_hidden_sizes"])
-        return cls(**values)
+        return config_from_dict(cls, values, "SIAC")
 
 
 #: Table II, cumulative: L1 MLP internal network + adaptive objective; L2 DenseNet; L3 + mixed exploration;
