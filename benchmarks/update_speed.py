@@ -1,5 +1,7 @@
 """Speed of SIAC on this machine: updates/s, FLOPs and GFLOP/s of one update, the same GEMMs as bare
-``torch.mm`` calls, acting + environment steps/s, and the projected wall time of one LunarLander seed.
+``torch.mm`` calls, the update under each execution option (bf16 autocast, torch.compile), acting +
+environment steps/s, aggregate training steps/s for several seeds in one process, and the projected wall
+time of one LunarLander seed.
 
     python benchmarks/update_speed.py [--threads 1] [--updates 100] [--json out.json]
 
@@ -21,6 +23,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from siac.algos.siac.agent import SIAC
 from siac.algos.siac.config import preset
+from siac.algos.siac.group import SIACGroup
 from siac.algos.siac.learner import SIACLearner, UpdateHyper, siac_update_many, stack_states
 from siac.algos.siac.networks import IntegratedNetwork
 from siac.algos.siac.schedule import growth_schedule
@@ -83,13 +86,71 @@ class GemmRecorder(TorchDispatchMode):
         return func(*args, **(kwargs or {}))
 
 
-def make_learner() -> tuple[IntegratedNetwork, SIACLearner]:
+def make_learner(**options) -> tuple[IntegratedNetwork, SIACLearner]:
     torch.manual_seed(0)
     net = IntegratedNetwork(OBS, ACT)
     cfg = preset("l5-no-mixed")
     learner = SIACLearner(net, lr=cfg.lr, shared_lr_scale=cfg.shared_lr_scale, initial_alpha=1.0,
-                          hp=UpdateHyper(cfg.gamma, cfg.tau, cfg.polyak, math.log(ACT)))
+                          hp=UpdateHyper(cfg.gamma, cfg.tau, cfg.polyak, math.log(ACT)), **options)
     return net, learner
+
+
+EXECUTION_OPTIONS = {
+    "fp32 eager": {},
+    "bf16 autocast": {"precision": "bf16"},
+    "fp32 compiled": {"compile": True},
+    "bf16 compiled": {"compile": True, "precision": "bf16"},
+}
+
+
+def execution_rates(updates: int, names: list[str]) -> dict[str, dict]:
+    """updates/s of the update under each execution option at N=128 and N=256, in this process; the first
+    call of each (which compiles) is excluded from the timing and reported separately."""
+    results: dict[str, dict] = {}
+    for name in names:
+        _, learner = make_learner(**EXECUTION_OPTIONS[name])
+        gen = torch.Generator().manual_seed(1)
+        row: dict = {}
+        for n in (128, 256):
+            batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
+            start = time.perf_counter()
+            learner.update(batch, noise[0], noise[1])
+            row[f"first_update_s_N{n}"] = time.perf_counter() - start
+            row[n] = time_updates(learner, n, updates)
+        results[name] = row
+    return results
+
+
+def training_rates(seed_counts: tuple[int, ...], rounds: int) -> dict[int, dict[str, float]]:
+    """Aggregate environment samplings/s of S LunarLander seeds trained in one process (the paper preset
+    without mixed exploration, no evaluation), over ``rounds`` rounds after the warm-up, and the share of
+    wall time spent in exploration (acting: observation -> action -> environment step -> replay)."""
+    cfg = preset("l5-no-mixed")
+    results = {}
+    for seeds in seed_counts:
+        agents = [SIAC("LunarLanderContinuous-v3", cfg, seed=100 + s, eval_every=10**9, progress=False)
+                  for s in range(seeds)]
+        group = SIACGroup(agents)
+        group.learn(cfg.warmup_steps)
+        explore_time = 0.0
+        for agent in agents:
+            explore = agent._explore
+
+            def timed(total_steps, explore=explore):
+                nonlocal explore_time
+                start = time.perf_counter()
+                explore(total_steps)
+                explore_time += time.perf_counter() - start
+
+            agent._explore = timed
+        start = time.perf_counter()
+        group.learn(cfg.warmup_steps + rounds * cfg.round_steps)
+        wall = time.perf_counter() - start
+        for agent in agents:
+            agent.close()
+        results[seeds] = {"samplings_per_s": seeds * rounds * cfg.round_steps / wall,
+                          "acting_share": explore_time / wall, "wall_s": wall}
+    return results
 
 
 def random_batch(n: int, gen: torch.Generator) -> Batch:
@@ -193,6 +254,11 @@ def main() -> None:
     parser.add_argument("--acting-steps", type=int, default=3000)
     parser.add_argument("--seed-groups", type=int, nargs="*", default=[1, 2, 4],
                         help="numbers of seeds to update together (vectorised) at N=128")
+    parser.add_argument("--execution", nargs="*", default=list(EXECUTION_OPTIONS), choices=list(EXECUTION_OPTIONS),
+                        help="execution options of the update to time against each other")
+    parser.add_argument("--training-seeds", type=int, nargs="*", default=[1, 2, 4, 8],
+                        help="numbers of LunarLander seeds to train together for the aggregate steps/s")
+    parser.add_argument("--training-rounds", type=int, default=1, help="timed rounds per seed count")
     parser.add_argument("--json", type=str, default=None, help="also write the results to this file")
     args = parser.parse_args()
     if args.threads:
@@ -233,6 +299,23 @@ def main() -> None:
             print(f"{seeds} seed(s), N=128: {row['batched_seed_updates_per_s']:.1f} seed-updates/s vectorised, "
                   f"{row['sequential_seed_updates_per_s']:.1f} one after another "
                   f"(ratio {row['batched_seed_updates_per_s'] / row['sequential_seed_updates_per_s']:.2f})")
+    if args.execution:
+        options = execution_rates(args.updates, args.execution)
+        results["execution"] = options
+        base = options.get("fp32 eager")
+        for name, row in options.items():
+            speedup = (f", {row[128] / base[128]:.2f}x / {row[256] / base[256]:.2f}x the fp32 eager update"
+                       if base and name != "fp32 eager" else "")
+            print(f"{name}: {row[128]:.1f} updates/s at N=128, {row[256]:.1f} at N=256{speedup} "
+                  f"(first call {row['first_update_s_N128']:.1f} s)")
+    if args.training_seeds:
+        training = training_rates(tuple(args.training_seeds), args.training_rounds)
+        results["training"] = training
+        one = training.get(1)
+        for seeds, row in training.items():
+            scale = f", {row['samplings_per_s'] / one['samplings_per_s']:.2f}x one seed" if one and seeds > 1 else ""
+            print(f"training {seeds} seed(s) in one process: {row['samplings_per_s']:.1f} samplings/s in all{scale}; "
+                  f"acting {100 * row['acting_share']:.1f}% of wall time")
     acting = acting_rate(args.acting_steps)
     results["acting"] = acting
     print(f"exploration: {acting['steps_per_s']:.0f} env steps/s (policy {1e3 * acting['policy_s_per_step']:.2f} "

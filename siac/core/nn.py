@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Literal
 
+import torch
 from torch import nn
 
 Activation = Literal["hardswish", "relu"]
@@ -20,12 +21,32 @@ def make_activation(name: Activation) -> nn.Module:
     raise ValueError(f"unknown activation {name!r}; expected 'hardswish' or 'relu'")
 
 
-def mlp(sizes: Iterable[int], activation: Activation, *, activate_last: bool = False) -> nn.Sequential:
-    """Linear layers of the given widths with an activation between them (and after the last if asked)."""
+class FullPrecisionLinear(nn.Linear):
+    """A linear layer that computes in float32 even inside a lower-precision autocast region.
+
+    Used for output layers: a Q value of a few hundred rounded to bfloat16 is off by up to 1, which would
+    swamp the temporal-difference errors the critic learns from. The layer is tiny, so this costs nothing.
+    Its parameters and state-dict keys are those of ``nn.Linear``.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not torch.is_autocast_enabled(x.device.type):
+            return super().forward(x)
+        with torch.autocast(x.device.type, enabled=False):
+            return super().forward(x.float())
+
+
+def mlp(sizes: Iterable[int], activation: Activation, *, activate_last: bool = False,
+        full_precision_output: bool = False) -> nn.Sequential:
+    """Linear layers of the given widths with an activation between them (and after the last if asked).
+
+    ``full_precision_output`` makes the last layer a :class:`FullPrecisionLinear`.
+    """
     widths = list(sizes)
     layers: list[nn.Module] = []
+    last = len(widths) - 2
     for i, (n_in, n_out) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
-        layers.append(nn.Linear(n_in, n_out))
+        layers.append((FullPrecisionLinear if full_precision_output and i == last else nn.Linear)(n_in, n_out))
         if i < len(widths) - 2 or activate_last:
             layers.append(make_activation(activation))
     return nn.Sequential(*layers)

@@ -117,6 +117,7 @@ class SIAC:
                            target_entropy=cfg.resolved_target_entropy(self.act_dim),
                            actor_q_source=cfg.actor_q_source,
                            reliability_override=cfg.reliability_override),
+            compile=cfg.compile_update, precision=cfg.precision,
         )
         # phi* of Algorithm 1: the parameters that produced the best exploration reward so far.
         self.best_params = {k: v.clone() for k, v in net.state_dict().items()}

@@ -98,6 +98,12 @@ class SIACConfig:
     """Warn when the critic reliability lambda stays below this value ..."""
     lambda_warn_rounds: int = 20
     """... for this many consecutive rounds."""
+    compile_update: bool = False
+    """Compile the update's loss and gradient computation with torch.compile (on CUDA as a CUDA graph).
+    Same update to float32 rounding; the first rounds pay the compilation time. See docs/performance.md."""
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """Precision of the update's matrix products: fp32, or bf16 autocast (output layers stay fp32). bf16
+    is faster where the CPU or GPU has bf16 units, and changes the update slightly (docs/performance.md)."""
 
     def validate(self) -> SIACConfig:
         """Raise :class:`ConfigError` with one clear sentence for the first nonsensical value."""
@@ -117,6 +123,7 @@ class SIACConfig:
             (self.initial_alpha > 0.0, f"initial_alpha must be positive, got {self.initial_alpha}"),
             (self.reliability_override is None or 0.0 <= self.reliability_override <= 1.0,
              f"reliability_override must be in [0, 1], got {self.reliability_override}"),
+            (self.precision in ("fp32", "bf16"), f"precision must be 'fp32' or 'bf16', got {self.precision!r}"),
             (self.reward_scale > 0.0 and math.isfinite(self.reward_scale),
              f"reward_scale must be positive, got {self.reward_scale}"),
             (self.log_std_min < self.log_std_max, "log_std_min must be below log_std_max"),

@@ -60,13 +60,14 @@ class SIACGroup:
                 continue
             stacked = stack_states([a.learner.state for a in members])
             net, hp = members[0].net, members[0].learner.hp
+            gradients = members[0].learner.gradients_many()
             try:
                 for _ in range(remaining):
                     inputs = [a._update_inputs() for a in members]
                     batch = Batch(*(torch.stack([x[0][f] for x in inputs]) for f in range(len(Batch._fields))))
                     noise_next = torch.stack([x[1] for x in inputs])
                     noise_pi = torch.stack([x[2] for x in inputs])
-                    terms = siac_update_many(net, stacked, batch, noise_next, noise_pi, hp)
+                    terms = siac_update_many(net, stacked, batch, noise_next, noise_pi, hp, gradients)
                     for i, agent in enumerate(members):
                         agent._record_update({k: v[i] for k, v in terms.items()})
                     for agent in members:

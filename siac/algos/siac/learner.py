@@ -3,13 +3,15 @@
 :func:`siac_update` takes the parameters, the optimizer state, a batch, the noise and the scalars
 (L-bar, hyperparameters) and performs one step on Z = L - lambda J plus the temperature loss. It never
 touches an environment and draws no random numbers: the caller passes the noise, so the same inputs give
-the same result, and the function can later be batched over seeds.
+the same result. Its gradient computation (:func:`loss_gradients`) is a side-effect-free function, which
+:func:`gradient_function` vectorises over seeds, compiles or runs under bfloat16 autocast on request.
 """
 
 from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -120,6 +122,61 @@ def _objective(params, log_alpha, net, target_params, batch, target, noise_pi, l
     return total, terms
 
 
+Gradients = tuple[Params, torch.Tensor]
+GradientFn = Callable[..., tuple[Gradients, LossTerms]]
+Precision = Literal["fp32", "bf16"]
+
+
+def loss_gradients(
+    net: IntegratedNetwork,
+    params: Params,
+    log_alpha: torch.Tensor,
+    target_params: Params,
+    loss_average: torch.Tensor,
+    batch: Batch,
+    noise_next: torch.Tensor,
+    noise_pi: torch.Tensor,
+    hp: UpdateHyper,
+) -> tuple[Gradients, LossTerms]:
+    """Lines 29-33: the target, the loss terms and the gradients of Z + temperature loss with respect to
+    (phi, log alpha). No side effects, so it can be vectorised over seeds or compiled."""
+    alpha = log_alpha.exp().detach()
+    target = compute_target(net, target_params, batch, noise_next, alpha, hp.gamma)
+    return grad(_objective, argnums=(0, 1), has_aux=True)(
+        params, log_alpha, net, target_params, batch, target, noise_pi, loss_average, hp)
+
+
+def loss_gradients_many(net, params, log_alpha, target_params, loss_average, batch, noise_next, noise_pi, hp):
+    """:func:`loss_gradients` for S seeds at once: every argument but ``net`` and ``hp`` has a leading seed
+    dimension, and one vectorised call (``torch.func.vmap``) gives each seed exactly its own gradients."""
+    return torch.func.vmap(loss_gradients, in_dims=(None, 0, 0, 0, 0, 0, 0, 0, None), randomness="error")(
+        net, params, log_alpha, target_params, loss_average, batch, noise_next, noise_pi, hp)
+
+
+def gradient_function(*, many: bool = False, compile: bool = False, precision: Precision = "fp32",
+                      device_type: str = "cpu") -> GradientFn:
+    """The gradient computation of an update, executed as asked. None of these options changes the algorithm.
+
+    ``precision="bf16"`` runs the matrix products under bfloat16 autocast (the network's output layers stay in
+    float32, see :class:`~siac.core.nn.FullPrecisionLinear`); ``compile=True`` wraps the computation in
+    ``torch.compile`` (on CUDA in ``reduce-overhead`` mode, which replays it as a CUDA graph). The optimizer
+    step stays eager: its bias correction depends on the step count, which would force a recompilation.
+    """
+    if precision not in ("fp32", "bf16"):
+        raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
+    fn: GradientFn = loss_gradients_many if many else loss_gradients
+    if precision == "bf16":
+        inner = fn
+
+        def fn(*args):
+            with torch.autocast(device_type, dtype=torch.bfloat16):
+                return inner(*args)
+
+    if compile:
+        fn = torch.compile(fn, mode="reduce-overhead" if device_type == "cuda" else None)
+    return fn
+
+
 def siac_update(
     net: IntegratedNetwork,
     state: LearnerState,
@@ -127,14 +184,11 @@ def siac_update(
     noise_next: torch.Tensor,
     noise_pi: torch.Tensor,
     hp: UpdateHyper,
+    gradients: GradientFn = loss_gradients,
 ) -> LossTerms:
     """One iteration k of Algorithm 1 (lines 29-35), in place on ``state``; returns the loss terms."""
-    alpha = state.log_alpha.exp().detach()
-    target = compute_target(net, state.target_params, batch, noise_next, alpha, hp.gamma)
-    grads, terms = grad(_objective, argnums=(0, 1), has_aux=True)(
-        state.params, state.log_alpha, net, state.target_params, batch, target, noise_pi,
-        state.loss_average, hp,
-    )
+    grads, terms = gradients(net, state.params, state.log_alpha, state.target_params, state.loss_average,
+                             batch, noise_next, noise_pi, hp)
     _apply_step(state, grads, terms["loss_average"], hp)
     return terms
 
@@ -149,14 +203,15 @@ def _apply_step(state: LearnerState, grads, loss_average: torch.Tensor, hp: Upda
         # Line 35: phi' <- eta phi + (1 - eta) phi'.
         torch._foreach_lerp_([state.target_params[n] for n in names], [state.params[n] for n in names],
                              hp.polyak)
-        state.loss_average = loss_average
+        # A copy: a compiled or graph-replayed update may reuse its outputs' memory on the next call.
+        state.loss_average = loss_average.clone()
 
 
 class SIACLearner:
     """Owns the network, its target copy, the temperature and the optimizer state; updates on batches."""
 
     def __init__(self, net: IntegratedNetwork, *, lr: float, shared_lr_scale: float, initial_alpha: float,
-                 hp: UpdateHyper):
+                 hp: UpdateHyper, compile: bool = False, precision: Precision = "fp32"):
         self.net = net
         self.target_net = copy.deepcopy(net).requires_grad_(False)
         self.hp = hp
@@ -171,6 +226,16 @@ class SIACLearner:
             optimizer=AdamState.zeros_like([*params.values(), log_alpha], lrs),
             loss_average=torch.tensor(1.0, device=device),  # line 3: L-bar <- 1, lambda <- 1/e
         )
+        self.compile, self.precision = compile, precision
+        self.gradients = gradient_function(compile=compile, precision=precision, device_type=device.type)
+        self._gradients_many: GradientFn | None = None
+
+    def gradients_many(self) -> GradientFn:
+        """The vectorised gradient function for updating this learner together with others of its config."""
+        if self._gradients_many is None:
+            self._gradients_many = gradient_function(many=True, compile=self.compile, precision=self.precision,
+                                                     device_type=self.state.log_alpha.device.type)
+        return self._gradients_many
 
     @property
     def alpha(self) -> float:
@@ -183,7 +248,7 @@ class SIACLearner:
         return math.exp(-float(self.state.loss_average) ** 2)
 
     def update(self, batch: Batch, noise_next: torch.Tensor, noise_pi: torch.Tensor) -> LossTerms:
-        return siac_update(self.net, self.state, batch, noise_next, noise_pi, self.hp)
+        return siac_update(self.net, self.state, batch, noise_next, noise_pi, self.hp, self.gradients)
 
     def state_dict(self) -> dict:
         return {
@@ -254,16 +319,9 @@ def siac_update_many(
     noise_next: torch.Tensor,
     noise_pi: torch.Tensor,
     hp: UpdateHyper,
+    gradients: GradientFn = loss_gradients_many,
 ) -> LossTerms:
     """:func:`siac_update` for S seeds at once: every tensor of ``state``, ``batch`` and the noise has a
-    leading seed dimension, and the seeds' losses and gradients are computed by one vectorised call
-    (``torch.func.vmap``), so each seed gets exactly the update it would get alone."""
-    alpha = state.log_alpha.exp().detach()
-    target = torch.func.vmap(compute_target, in_dims=(None, 0, 0, 0, 0, None))(
-        net, state.target_params, batch, noise_next, alpha, hp.gamma)
-    grads, terms = torch.func.vmap(
-        grad(_objective, argnums=(0, 1), has_aux=True), in_dims=(0, 0, None, 0, 0, 0, 0, 0, None),
-        randomness="error",
-    )(state.params, state.log_alpha, net, state.target_params, batch, target, noise_pi, state.loss_average, hp)
-    _apply_step(state, grads, terms["loss_average"], hp)
-    return terms
+    leading seed dimension (see :func:`loss_gradients_many`), so each seed gets exactly the update it would
+    get alone."""
+    return siac_update(net, state, batch, noise_next, noise_pi, hp, gradients)

@@ -102,10 +102,10 @@ class IntegratedNetwork(nn.Module):
         internal_cls = DenseInternal if internal == "densenet" else MLPInternal
         self.internal = internal_cls(internal_in, internal_layers, activation)
         feat = self.internal.out_width
-        self.mean_head = mlp([feat, width, act_dim], activation)
-        self.log_std_head = mlp([feat, width, act_dim], activation)
-        self.q1_head = mlp([feat, width, 1], activation)
-        self.q2_head = mlp([feat, width, 1], activation)
+        self.mean_head = mlp([feat, width, act_dim], activation, full_precision_output=True)
+        self.log_std_head = mlp([feat, width, act_dim], activation, full_precision_output=True)
+        self.q1_head = mlp([feat, width, 1], activation, full_precision_output=True)
+        self.q2_head = mlp([feat, width, 1], activation, full_precision_output=True)
         self._initialise(init)
 
     def _initialise(self, scheme: InitScheme) -> None:
