@@ -18,12 +18,12 @@ import time
 
 import numpy as np
 import torch
+from throughput import training_rate
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from siac.algos.siac.agent import SIAC
 from siac.algos.siac.config import preset
-from siac.algos.siac.group import SIACGroup
 from siac.algos.siac.learner import SIACLearner, UpdateHyper, siac_update_many, stack_states
 from siac.algos.siac.networks import IntegratedNetwork
 from siac.algos.siac.schedule import growth_schedule
@@ -118,38 +118,6 @@ def execution_rates(updates: int, names: list[str]) -> dict[str, dict]:
             row[f"first_update_s_N{n}"] = time.perf_counter() - start
             row[n] = time_updates(learner, n, updates)
         results[name] = row
-    return results
-
-
-def training_rates(seed_counts: tuple[int, ...], rounds: int) -> dict[int, dict[str, float]]:
-    """Aggregate environment samplings/s of S LunarLander seeds trained in one process (the paper preset
-    without mixed exploration, no evaluation), over ``rounds`` rounds after the warm-up, and the share of
-    wall time spent in exploration (acting: observation -> action -> environment step -> replay)."""
-    cfg = preset("l5-no-mixed")
-    results = {}
-    for seeds in seed_counts:
-        agents = [SIAC("LunarLanderContinuous-v3", cfg, seed=100 + s, eval_every=10**9, progress=False)
-                  for s in range(seeds)]
-        group = SIACGroup(agents)
-        group.learn(cfg.warmup_steps)
-        explore_time = 0.0
-        for agent in agents:
-            explore = agent._explore
-
-            def timed(total_steps, explore=explore):
-                nonlocal explore_time
-                start = time.perf_counter()
-                explore(total_steps)
-                explore_time += time.perf_counter() - start
-
-            agent._explore = timed
-        start = time.perf_counter()
-        group.learn(cfg.warmup_steps + rounds * cfg.round_steps)
-        wall = time.perf_counter() - start
-        for agent in agents:
-            agent.close()
-        results[seeds] = {"samplings_per_s": seeds * rounds * cfg.round_steps / wall,
-                          "acting_share": explore_time / wall, "wall_s": wall}
     return results
 
 
@@ -309,7 +277,8 @@ def main() -> None:
             print(f"{name}: {row[128]:.1f} updates/s at N=128, {row[256]:.1f} at N=256{speedup} "
                   f"(first call {row['first_update_s_N128']:.1f} s)")
     if args.training_seeds:
-        training = training_rates(tuple(args.training_seeds), args.training_rounds)
+        samplings = preset("l5-no-mixed").warmup_steps + args.training_rounds * preset("l5-no-mixed").round_steps
+        training = {seeds: training_rate(seeds, samplings) for seeds in args.training_seeds}
         results["training"] = training
         one = training.get(1)
         for seeds, row in training.items():

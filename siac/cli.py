@@ -18,7 +18,7 @@ from typing import Annotated, Generic, TypeVar
 import torch
 import tyro
 
-from siac.algos.registry import ALGORITHMS, get_algorithm
+from siac.algos.registry import ALGORITHMS, get_algorithm, train_together
 from siac.algos.siac.config import DEFAULT_PRESET, SIACConfig
 from siac.core.checkpoint import load_checkpoint
 from siac.core.errors import NonFiniteLossError, UserError
@@ -45,8 +45,9 @@ class TrainCommand(Generic[ConfigT]):
     seed: int = 0
     """Random seed. Seeds 0-49 are for reported results; use seeds >= 100 while developing."""
     seeds: str | None = None
-    """Train several independent seeds in one process with batched updates, e.g. 0-7 or 0,3,5 (siac only);
-    each seed gets its own run directory: <out>/seed<i>, or the default directory of each seed."""
+    """Train several independent seeds in one process, e.g. 0-7 or 0,3,5: for siac with batched updates, for
+    ppo and a2c one after another. Each seed gets its own run directory: <out>/seed<i>, or the default
+    directory of each seed."""
     out: Path | None = None
     """Run directory (default: runs/<env>/<algo>-<preset>-seed<seed>). An existing run of the same
     configuration is resumed from its last checkpoint."""
@@ -145,8 +146,6 @@ def train(args: TrainCommand) -> int:
         torch.set_num_threads(args.threads)
     algorithm = get_algorithm(args.algo)
     seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
-    if len(seeds) > 1 and args.algo != "siac":
-        raise UserError("--seeds trains several seeds in one process for --algo siac only")
     outs = [(args.out / f"seed{s}" if args.out else _default_out(args, s)) if args.seeds is not None
             else (args.out or _default_out(args, s)) for s in seeds]
     agents = [algorithm.agent_class(
@@ -157,12 +156,7 @@ def train(args: TrainCommand) -> int:
     print(f"training {args.algo} ({args.preset}) on {agents[0].task.name}, seed(s) {', '.join(map(str, seeds))}, "
           f"{agents[0].trainable_params:,} parameters each -> {', '.join(map(str, outs))}", file=sys.stderr)
     try:
-        if len(agents) == 1:
-            agents[0].learn(args.total_steps)
-        else:
-            from siac.algos.siac.group import SIACGroup
-
-            SIACGroup(agents).learn(args.total_steps)
+        train_together(algorithm, agents, args.total_steps)
     finally:
         for agent in agents:
             agent.close()

@@ -74,3 +74,16 @@ def test_tanh_gaussian_policy_with_state_log_std_acts_within_bounds():
     agent.learn(70)
     actions = agent.predict(np.random.default_rng(0).normal(size=(10, 3)).astype(np.float32) * 10, False)
     assert np.all(np.abs(actions) <= 2.0)
+
+
+def test_seeds_train_one_after_another_each_as_if_alone(tmp_path):
+    common = ["train", "--algo", "ppo", "--env", "Pendulum-v1", "--total-steps", "128", "--hidden-sizes", "16", "16",
+              "--rollout-steps", "64", "--batch-size", "32", "--eval-every", "1000", "--eval-episodes", "1",
+              "--no-progress"]
+    assert main([*common, "--seeds", "5,6", "--out", str(tmp_path / "group")]) == 0
+    assert main([*common, "--seed", "6", "--out", str(tmp_path / "alone")]) == 0
+    together = PPO.load(tmp_path / "group" / "seed6" / "checkpoints" / "last.pt")
+    alone = PPO.load(tmp_path / "alone" / "checkpoints" / "last.pt")
+    assert together.ctx.seed == 6
+    for (name, x), y in zip(alone.policy.state_dict().items(), together.policy.state_dict().values(), strict=True):
+        assert torch.equal(x, y), name

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# One run on a machine with one CUDA GPU, under 6 minutes end to end:
+#   1. the CUDA update (eager and compiled) against the CPU update on the same inputs;
+#   2. the vectorised update of 32 seeds eager against compiled (CUDA graph), keeping the faster;
+#   3. aggregate samplings/s for 1, 8 and 32 LunarLanderContinuous seeds over 20,000 samplings each;
+#   4. the projected wall time of 32 seeds x 150,000 samplings.
+#
+#   bash benchmarks/gpu.sh [RESULTS_DIR]        (default benchmarks/results/gpu)
+#
+# Needs a Python environment with a CUDA build of PyTorch and this project installed (pip install -e .[dev]).
+# Each stage has its own time limit, so the script ends in time even where a stage is slow; a stage that
+# runs out says so.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-benchmarks/results/gpu}
+mkdir -p "$out"
+export PYTHONUNBUFFERED=1
+[ -f .venv/bin/activate ] && . .venv/bin/activate
+python -c "import torch, sys; sys.exit(0 if torch.cuda.is_available() else 1)" || {
+  echo "no CUDA GPU is visible to PyTorch $(python -c 'import torch; print(torch.__version__)')"; exit 2; }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
+git rev-parse --short HEAD 2>/dev/null | tee -a "$out/gpu.txt"
+
+echo "== 1. CUDA path against the CPU path"
+timeout 100 python -m pytest -q -p no:cacheprovider tests/algos/test_siac_execution.py -k cuda 2>&1 | tee "$out/check.log"
+echo "== 2-4. throughput"
+timeout 240 python benchmarks/throughput.py --device cuda --compare-compile 32 --seeds 1 8 32 --samplings 20000 \
+  --project 32 150000 --json "$out/throughput.json" 2>&1 | tee "$out/throughput.log"
+status=$?
+[ "$status" -eq 124 ] && echo "throughput stage ran out of its 240 s"
+echo "results in $out"

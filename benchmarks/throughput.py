@@ -1,0 +1,165 @@
+"""Training throughput: aggregate environment samplings/s of S SIAC seeds trained in one process, and the
+projected wall time of a larger grid from it.
+
+    python benchmarks/throughput.py --seeds 1 2 4 8 --samplings 3024 [--device cuda] [--compile-update]
+
+Each seed count trains fresh agents (development seeds 100, 101, ...) on LunarLanderContinuous with the
+``l5-no-mixed`` preset and no evaluation, times everything after the 1,024-step warm-up, and reports the
+share of that time spent exploring (observation -> action -> environment step -> replay insert).
+Not a test: it prints measurements and asserts nothing about speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import torch
+
+from siac.algos.siac.agent import SIAC
+from siac.algos.siac.config import preset
+from siac.algos.siac.group import SIACGroup
+from siac.algos.siac.schedule import growth_schedule
+
+ENV = "LunarLanderContinuous-v3"
+
+
+def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) -> dict[str, float]:
+    """Train ``seeds`` seeds together to ``samplings`` samplings each; rates over the part after warm-up."""
+    cfg = dataclasses.replace(preset("l5-no-mixed"), **overrides)
+    agents = [SIAC(ENV, cfg, seed=100 + s, device=device, eval_every=10**9, progress=False) for s in range(seeds)]
+    group = SIACGroup(agents)
+    group.learn(cfg.warmup_steps)
+    explore_time = 0.0
+    for agent in agents:
+        explore = agent._explore
+
+        def timed(total_steps, explore=explore):
+            nonlocal explore_time
+            start = time.perf_counter()
+            explore(total_steps)
+            explore_time += time.perf_counter() - start
+
+        agent._explore = timed
+    if device == "cuda":
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    group.learn(samplings)
+    if device == "cuda":
+        torch.cuda.synchronize()
+    wall = time.perf_counter() - start
+    updates = sum(a.loop.updates for a in agents) / seeds
+    for agent in agents:
+        agent.close()
+    timed_samplings = seeds * (samplings - cfg.warmup_steps)
+    return {"seeds": seeds, "samplings_per_seed": samplings, "samplings_per_s": timed_samplings / wall,
+            "acting_share": explore_time / wall, "wall_s": wall, "updates_per_seed": updates}
+
+
+def batched_update_rate(seeds: int, batch_size: int, updates: int, device: str = "cpu", **overrides) -> float:
+    """Seed-updates/s of the vectorised update of ``seeds`` seeds (random data, the first calls untimed)."""
+    from siac.algos.siac.learner import siac_update_many, stack_states
+    from siac.core.types import Batch
+
+    cfg = dataclasses.replace(preset("l5-no-mixed"), **overrides)
+    agents = [SIAC(ENV, cfg, seed=100 + s, device=device, eval_every=10**9, progress=False) for s in range(seeds)]
+    learner = agents[0].learner
+    stacked = stack_states([a.learner.state for a in agents])
+    gen = torch.Generator(device=device).manual_seed(0)
+    obs_dim, act_dim = agents[0].obs_dim, agents[0].act_dim
+
+    def rand(*shape):
+        return torch.randn((seeds, batch_size, *shape), generator=gen, device=device)
+
+    batch = Batch(rand(obs_dim), rand(act_dim).clamp(-1, 1), rand(), rand(obs_dim),
+                  torch.zeros((seeds, batch_size), device=device))
+    noise_next, noise_pi = rand(act_dim), rand(act_dim)
+    gradients = learner.gradients_many()
+    for _ in range(3):
+        siac_update_many(learner.net, stacked, batch, noise_next, noise_pi, learner.hp, gradients)
+    if device == "cuda":
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    for _ in range(updates):
+        siac_update_many(learner.net, stacked, batch, noise_next, noise_pi, learner.hp, gradients)
+    if device == "cuda":
+        torch.cuda.synchronize()
+    for agent in agents:
+        agent.close()
+    return seeds * updates / (time.perf_counter() - start)
+
+
+def schedule_updates(samplings: int) -> int:
+    """Updates one seed performs up to ``samplings`` under the paper preset's growth schedule."""
+    cfg = preset("l5-no-mixed")
+    steps, updates = cfg.warmup_steps, 0
+    while steps < samplings:
+        steps += min(cfg.round_steps, samplings - steps)
+        updates += growth_schedule(min(steps, cfg.buffer_size), cfg.buffer_size, cfg.iterations, cfg.batch_size)[1]
+    return updates
+
+
+def project(measured: dict[str, float], samplings: int) -> float:
+    """Wall seconds for the same number of seeds to ``samplings`` each: the acting part scales with the
+    samplings, the update part with the updates the schedule asks for (it grows with the buffer)."""
+    acting = measured["wall_s"] * measured["acting_share"]
+    updating = measured["wall_s"] - acting
+    measured_steps = measured["samplings_per_seed"] - preset("l5-no-mixed").warmup_steps
+    return (acting * (samplings / measured_steps)
+            + updating * schedule_updates(samplings) / max(measured["updates_per_seed"], 1))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4, 8], help="seed counts to time")
+    parser.add_argument("--samplings", type=int, default=3024, help="samplings per seed (warm-up included)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    parser.add_argument("--compile-update", action="store_true", help="torch.compile the update")
+    parser.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
+    parser.add_argument("--project", type=int, nargs=2, metavar=("SEEDS", "SAMPLINGS"), default=None,
+                        help="project the wall time of SEEDS seeds to SAMPLINGS each from the run with SEEDS seeds")
+    parser.add_argument("--compare-compile", type=int, default=None, metavar="SEEDS",
+                        help="first time the vectorised update of SEEDS seeds eager and compiled, and train with the "
+                             "faster")
+    parser.add_argument("--json", default=None, help="also write the results to this file")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    output: dict = {"device": args.device, "torch": torch.__version__, "precision": args.precision}
+    if args.compare_compile:
+        rates = {flag: batched_update_rate(args.compare_compile, 128, 200, args.device, compile_update=flag,
+                                           precision=args.precision) for flag in (False, True)}
+        output["update_rates"] = {"seeds": args.compare_compile, "eager": rates[False], "compiled": rates[True]}
+        args.compile_update = rates[True] > rates[False]
+        print(f"vectorised update of {args.compare_compile} seeds, N=128: eager {rates[False]:.0f}, compiled "
+              f"{rates[True]:.0f} seed-updates/s -> training {'compiled' if args.compile_update else 'eager'}",
+              flush=True)
+    output["compile_update"] = args.compile_update
+    results = []
+    for seeds in args.seeds:
+        row = training_rate(seeds, args.samplings, args.device, compile_update=args.compile_update,
+                            precision=args.precision)
+        results.append(row)
+        scale = f", {row['samplings_per_s'] / results[0]['samplings_per_s']:.2f}x one seed" if seeds > 1 and \
+            results[0]["seeds"] == 1 else ""
+        print(f"{seeds} seed(s) on {args.device}: {row['samplings_per_s']:.1f} samplings/s in all{scale}; acting "
+              f"{100 * row['acting_share']:.1f}% of wall time ({row['wall_s']:.1f} s)", flush=True)
+    output["runs"] = results
+    if args.project:
+        seeds, samplings = args.project
+        measured = next((r for r in results if r["seeds"] == seeds), None)
+        if measured is None:
+            parser.error(f"--project {seeds} needs {seeds} among --seeds")
+        seconds = project(measured, samplings)
+        output["projection"] = {"seeds": seeds, "samplings": samplings, "wall_s": seconds}
+        print(f"projected: {seeds} seeds x {samplings:,} samplings in {seconds / 60:.1f} min", flush=True)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(output, handle, indent=2)
+
+
+if __name__ == "__main__":
+    main()
