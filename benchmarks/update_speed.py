@@ -103,21 +103,35 @@ EXECUTION_OPTIONS = {
 }
 
 
-def execution_rates(updates: int, names: list[str]) -> dict[str, dict]:
-    """updates/s of the update under each execution option at N=128 and N=256, in this process; the first
-    call of each (which compiles) is excluded from the timing and reported separately."""
-    results: dict[str, dict] = {}
+def execution_rates(updates: int, names: list[str], block: int = 10) -> dict[str, dict]:
+    """updates/s of the update under each execution option at N=128 and N=256, in this process.
+
+    All options are built and warmed up (compiled) first, then timed in alternating blocks of ``block``
+    updates, so that a change in the machine's load during the measurement affects every option alike.
+    The first call of each (which compiles) is reported separately.
+    """
+    gen = torch.Generator().manual_seed(1)
+    inputs = {n: (random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)) for n in (128, 256)}
+    learners, results = {}, {}
     for name in names:
-        _, learner = make_learner(**EXECUTION_OPTIONS[name])
-        gen = torch.Generator().manual_seed(1)
-        row: dict = {}
-        for n in (128, 256):
-            batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
+        learners[name] = make_learner(**EXECUTION_OPTIONS[name])[1]
+        results[name] = {}
+        for n, (batch, noise) in inputs.items():
             start = time.perf_counter()
-            learner.update(batch, noise[0], noise[1])
-            row[f"first_update_s_N{n}"] = time.perf_counter() - start
-            row[n] = time_updates(learner, n, updates)
-        results[name] = row
+            learners[name].update(batch, noise[0], noise[1])
+            results[name][f"first_update_s_N{n}"] = time.perf_counter() - start
+            for _ in range(3):
+                learners[name].update(batch, noise[0], noise[1])
+    for n, (batch, noise) in inputs.items():
+        elapsed = dict.fromkeys(names, 0.0)
+        for _ in range(max(1, updates // block)):
+            for name in names:
+                start = time.perf_counter()
+                for _ in range(block):
+                    learners[name].update(batch, noise[0], noise[1])
+                elapsed[name] += time.perf_counter() - start
+        for name in names:
+            results[name][n] = max(1, updates // block) * block / elapsed[name]
     return results
 
 
