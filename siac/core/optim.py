@@ -48,10 +48,31 @@ class AdamState:
 def adam_step_(params: list[torch.Tensor], grads: list[torch.Tensor], state: AdamState) -> None:
     """One Adam step, in place on ``params`` and ``state`` (Kingma and Ba, Algorithm 1).
 
-    The bias corrections use the step count held on the host, so no device value is read.
+    Parameters with equal learning rates are stepped together by PyTorch's fused Adam kernel (the one
+    ``torch.optim.Adam(fused=True)`` uses): one pass over each tensor instead of one per elementwise
+    operation, which matters because the step touches every parameter. Where that kernel is missing, the
+    same arithmetic runs as ``torch._foreach_*`` operations. No device value is read on the host.
     """
-    beta1, beta2 = state.betas
     state.step += 1
+    by_lr: dict[float, list[int]] = {}
+    for i, lr in enumerate(state.lrs):
+        by_lr.setdefault(lr, []).append(i)
+    if _FUSED and params and params[0].device.type in ("cpu", "cuda"):
+        step = torch.tensor(float(state.step), device=params[0].device)
+        for lr, idx in by_lr.items():
+            torch._fused_adam_(
+                [params[i] for i in idx], [grads[i] for i in idx], [state.exp_avg[i] for i in idx],
+                [state.exp_avg_sq[i] for i in idx], [], [step] * len(idx), lr=lr, beta1=state.betas[0],
+                beta2=state.betas[1], weight_decay=0.0, eps=state.eps, amsgrad=False, maximize=False)
+        return
+    _foreach_adam_step_(params, grads, state, by_lr)
+
+
+_FUSED = hasattr(torch, "_fused_adam_")
+
+
+def _foreach_adam_step_(params, grads, state: AdamState, by_lr: dict[float, list[int]]) -> None:
+    beta1, beta2 = state.betas
     bias1 = 1.0 - beta1**state.step
     bias2_sqrt = (1.0 - beta2**state.step) ** 0.5
     torch._foreach_lerp_(state.exp_avg, grads, 1.0 - beta1)
@@ -60,10 +81,6 @@ def adam_step_(params: list[torch.Tensor], grads: list[torch.Tensor], state: Ada
     denom = torch._foreach_sqrt(state.exp_avg_sq)
     torch._foreach_div_(denom, bias2_sqrt)
     torch._foreach_add_(denom, state.eps)
-    # Parameters with equal learning rates are stepped together; there are few distinct rates.
-    by_lr: dict[float, list[int]] = {}
-    for i, lr in enumerate(state.lrs):
-        by_lr.setdefault(lr, []).append(i)
     for lr, idx in by_lr.items():
         torch._foreach_addcdiv_(
             [params[i] for i in idx], [state.exp_avg[i] for i in idx], [denom[i] for i in idx], -lr / bias1

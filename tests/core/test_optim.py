@@ -1,9 +1,13 @@
+import pytest
 import torch
 
+from siac.core import optim
 from siac.core.optim import AdamState, adam_step_
 
 
-def test_functional_adam_matches_torch_adam_with_groups():
+@pytest.mark.parametrize("fused", [True, False], ids=["fused-kernel", "foreach"])
+def test_functional_adam_matches_torch_adam_with_groups(fused, monkeypatch):
+    monkeypatch.setattr(optim, "_FUSED", fused and optim._FUSED)
     torch.manual_seed(0)
     a = [torch.randn(4, 3), torch.randn(5)]
     b = [t.clone().requires_grad_() for t in a]
