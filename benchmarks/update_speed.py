@@ -15,6 +15,7 @@ import json
 import math
 import platform
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -95,6 +96,22 @@ def make_learner(**options) -> tuple[IntegratedNetwork, SIACLearner]:
     return net, learner
 
 
+def alternate(timers: dict[str, Callable[[], None]], calls: int, block: int = 5) -> dict[str, float]:
+    """Seconds per call of each timer, measured in alternating blocks of ``block`` calls after one warm-up
+    call each, so that a change in the machine's load during the measurement affects every timer alike."""
+    for fn in timers.values():
+        fn()
+    elapsed = dict.fromkeys(timers, 0.0)
+    blocks = max(1, calls // block)
+    for _ in range(blocks):
+        for name, fn in timers.items():
+            start = time.perf_counter()
+            for _ in range(block):
+                fn()
+            elapsed[name] += time.perf_counter() - start
+    return {name: total / (blocks * block) for name, total in elapsed.items()}
+
+
 EXECUTION_OPTIONS = {
     "fp32 eager": {},
     "bf16 autocast": {"precision": "bf16"},
@@ -103,13 +120,9 @@ EXECUTION_OPTIONS = {
 }
 
 
-def execution_rates(updates: int, names: list[str], block: int = 10) -> dict[str, dict]:
-    """updates/s of the update under each execution option at N=128 and N=256, in this process.
-
-    All options are built and warmed up (compiled) first, then timed in alternating blocks of ``block``
-    updates, so that a change in the machine's load during the measurement affects every option alike.
-    The first call of each (which compiles) is reported separately.
-    """
+def execution_rates(updates: int, names: list[str]) -> dict[str, dict]:
+    """updates/s of the update under each execution option at N=128 and N=256, timed in alternation in this
+    process; the first call of each (which compiles) is reported separately."""
     gen = torch.Generator().manual_seed(1)
     inputs = {n: (random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)) for n in (128, 256)}
     learners, results = {}, {}
@@ -120,18 +133,11 @@ def execution_rates(updates: int, names: list[str], block: int = 10) -> dict[str
             start = time.perf_counter()
             learners[name].update(batch, noise[0], noise[1])
             results[name][f"first_update_s_N{n}"] = time.perf_counter() - start
-            for _ in range(3):
-                learners[name].update(batch, noise[0], noise[1])
     for n, (batch, noise) in inputs.items():
-        elapsed = dict.fromkeys(names, 0.0)
-        for _ in range(max(1, updates // block)):
-            for name in names:
-                start = time.perf_counter()
-                for _ in range(block):
-                    learners[name].update(batch, noise[0], noise[1])
-                elapsed[name] += time.perf_counter() - start
+        seconds = alternate({name: (lambda lr=learner, b=batch, e=noise: lr.update(b, e[0], e[1]))
+                             for name, learner in learners.items()}, updates)
         for name in names:
-            results[name][n] = max(1, updates // block) * block / elapsed[name]
+            results[name][n] = 1.0 / seconds[name]
     return results
 
 
@@ -140,32 +146,24 @@ def random_batch(n: int, gen: torch.Generator) -> Batch:
                  torch.randn(n, generator=gen), torch.randn(n, OBS, generator=gen), torch.zeros(n))
 
 
-def time_updates(learner: SIACLearner, n: int, updates: int) -> float:
+def update_and_gemm_rates(learner: SIACLearner, n: int, calls: list[tuple[int, int, int]], updates: int):
+    """(updates/s, bare-GEMM updates/s): the update, and the same GEMMs as torch.mm on preallocated operands,
+    timed in alternation."""
     gen = torch.Generator().manual_seed(0)
-    batches = [random_batch(n, gen) for _ in range(8)]
-    noise = [torch.randn(2, n, ACT, generator=gen) for _ in range(8)]
-    for i in range(10):
-        learner.update(batches[i % 8], noise[i % 8][0], noise[i % 8][1])
-    start = time.perf_counter()
-    for i in range(updates):
-        learner.update(batches[i % 8], noise[i % 8][0], noise[i % 8][1])
-    return updates / (time.perf_counter() - start)
+    batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
+    operands = [(torch.randn(m, k), torch.randn(k, n_), torch.empty(m, n_)) for m, k, n_ in calls]
 
-
-def time_bare_gemms(calls: list[tuple[int, int, int]], repeats: int) -> float:
-    """Seconds per update if it were only its GEMMs, run as torch.mm on preallocated operands."""
-    operands = [(torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)) for m, k, n in calls]
-    for a, b, out in operands:
-        torch.mm(a, b, out=out)
-    start = time.perf_counter()
-    for _ in range(repeats):
+    def gemms():
         for a, b, out in operands:
             torch.mm(a, b, out=out)
-    return (time.perf_counter() - start) / repeats
+
+    seconds = alternate({"update": lambda: learner.update(batch, noise[0], noise[1]), "gemms": gemms}, updates)
+    return 1.0 / seconds["update"], 1.0 / seconds["gemms"]
 
 
 def seed_group_rates(n: int, updates: int, groups: tuple[int, ...]) -> dict[int, dict[str, float]]:
-    """Aggregate seed-updates/s of S seeds updated by one vectorised call, against S sequential updates."""
+    """Aggregate seed-updates/s of S seeds updated by one vectorised call, against S sequential updates,
+    timed in alternation."""
     results = {}
     for seeds in groups:
         learners = []
@@ -174,22 +172,20 @@ def seed_group_rates(n: int, updates: int, groups: tuple[int, ...]) -> dict[int,
             learners.append(make_learner()[1])
         gen = torch.Generator().manual_seed(2)
         batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
-        for learner in learners:
-            learner.update(batch, noise[0], noise[1])
-        start = time.perf_counter()
-        for _ in range(updates):
-            for learner in learners:
-                learner.update(batch, noise[0], noise[1])
-        sequential = seeds * updates / (time.perf_counter() - start)
         stacked = stack_states([learner.state for learner in learners])
         many = Batch(*(x.expand(seeds, *x.shape).contiguous() for x in batch))
         nn_, npi = (noise[i].expand(seeds, n, ACT).contiguous() for i in (0, 1))
-        siac_update_many(learners[0].net, stacked, many, nn_, npi, learners[0].hp)
-        start = time.perf_counter()
-        for _ in range(updates):
-            siac_update_many(learners[0].net, stacked, many, nn_, npi, learners[0].hp)
-        batched = seeds * updates / (time.perf_counter() - start)
-        results[seeds] = {"sequential_seed_updates_per_s": sequential, "batched_seed_updates_per_s": batched}
+
+        def sequential(learners=learners, batch=batch, noise=noise):
+            for learner in learners:
+                learner.update(batch, noise[0], noise[1])
+
+        def batched(first=learners[0], stacked=stacked, many=many, nn_=nn_, npi=npi):
+            siac_update_many(first.net, stacked, many, nn_, npi, first.hp)
+
+        seconds = alternate({"sequential": sequential, "batched": batched}, updates)
+        results[seeds] = {"sequential_seed_updates_per_s": seeds / seconds["sequential"],
+                          "batched_seed_updates_per_s": seeds / seconds["batched"]}
     return results
 
 
@@ -260,10 +256,8 @@ def main() -> None:
         recorder = GemmRecorder()
         with recorder:
             learner.update(batch, noise[0], noise[1])
-        rate = time_updates(learner, n, args.updates)
+        rate, gemm_rate = update_and_gemm_rates(learner, n, recorder.calls, args.updates)
         rates[n] = rate
-        gemm_s = time_bare_gemms(recorder.calls, repeats=max(20, args.updates // 2))
-        gemm_rate = 1.0 / gemm_s
         ratio = rate / gemm_rate
         row = {"updates_per_s": rate, "analytic_flops": analytic["flops"], "counted_matmul_flops": counted,
                "gflops_achieved": rate * counted / 1e9, "gemm_calls": len(recorder.calls),
