@@ -1,7 +1,7 @@
 """The cost of mixed exploration's helper: wall-clock of one round with and without it, of one fit to phi*,
 and peak memory, on LunarLanderContinuous with the paper preset.
 
-    python benchmarks/helper_cost.py [--threads 1] [--rounds 2]
+    python benchmarks/helper_cost.py [--threads 1] [--rounds 2] [--json out.json]
 
 Each variant runs in its own process so that its peak resident memory is its own. Not a test.
 """
@@ -49,6 +49,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--json", default=None, help="also write the results to this file")
     parser.add_argument("--variant", choices=["with", "without"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.variant:
@@ -65,6 +66,9 @@ def main() -> None:
     print(f"round with helper on: {with_helper['round_s']:.1f} s ({with_helper['samplings_per_round']:.0f} samplings), "
           f"peak memory {with_helper['peak_rss_mib']:.0f} MiB; ratio {with_helper['round_s'] / without['round_s']:.2f}")
     print(f"one fit to phi*: {with_helper['fit_s']:.1f} s (held-out KL {with_helper['fit_kl']:.4f} nats)")
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump({"without": without, "with": with_helper}, handle, indent=2)
 
 
 if __name__ == "__main__":

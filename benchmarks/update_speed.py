@@ -157,7 +157,9 @@ def update_and_gemm_rates(learner: SIACLearner, n: int, calls: list[tuple[int, i
         for a, b, out in operands:
             torch.mm(a, b, out=out)
 
-    seconds = alternate({"update": lambda: learner.update(batch, noise[0], noise[1]), "gemms": gemms}, updates)
+    # Blocks of 20: each timer's first call after a switch finds the other's operands in the caches.
+    seconds = alternate({"update": lambda: learner.update(batch, noise[0], noise[1]), "gemms": gemms}, updates,
+                        block=20)
     return 1.0 / seconds["update"], 1.0 / seconds["gemms"]
 
 

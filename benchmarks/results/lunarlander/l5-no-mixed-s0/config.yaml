@@ -33,10 +33,21 @@ siac:
   init: orthogonal
   batch_growth: true
   mixed_exploration: false
+  helper_buffer_size: 16384
+  helper_hidden_sizes:
+  - 512
+  - 512
+  - 256
+  helper_lr: 0.0002
+  helper_epochs: 10
+  helper_fit_steps: 2000
+  helper_fit_batch_size: 256
+  helper_fit_lr: 0.001
   actor_q_source: online-detached
   reset_each_round: false
   log_std_min: -20.0
   log_std_max: 2.0
+  reliability_override: null
   reward_scale: 1.0
   lambda_warn_threshold: 0.01
   lambda_warn_rounds: 20
