@@ -147,19 +147,23 @@ def random_batch(n: int, gen: torch.Generator) -> Batch:
 
 
 def update_and_gemm_rates(learner: SIACLearner, n: int, calls: list[tuple[int, int, int]], updates: int):
-    """(updates/s, bare-GEMM updates/s): the update, and the same GEMMs as torch.mm on preallocated operands,
-    timed in alternation."""
+    """(updates/s, bare-GEMM updates/s): the update on minibatches that change every call, as in training,
+    and the same GEMMs as torch.mm on preallocated operands. Each is timed in long runs of consecutive calls
+    (the steady state of training), alternating between the two four times."""
     gen = torch.Generator().manual_seed(0)
-    batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
+    inputs = [(random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)) for _ in range(8)]
     operands = [(torch.randn(m, k), torch.randn(k, n_), torch.empty(m, n_)) for m, k, n_ in calls]
+    counter = iter(range(10**9))
+
+    def update():
+        batch, noise = inputs[next(counter) % len(inputs)]
+        learner.update(batch, noise[0], noise[1])
 
     def gemms():
         for a, b, out in operands:
             torch.mm(a, b, out=out)
 
-    # Blocks of 20: each timer's first call after a switch finds the other's operands in the caches.
-    seconds = alternate({"update": lambda: learner.update(batch, noise[0], noise[1]), "gemms": gemms}, updates,
-                        block=20)
+    seconds = alternate({"update": update, "gemms": gemms}, updates, block=max(1, updates // 4))
     return 1.0 / seconds["update"], 1.0 / seconds["gemms"]
 
 
