@@ -312,15 +312,8 @@ def unstack_into(stacked: LearnerState, states: list[LearnerState]) -> None:
             state.loss_average = stacked.loss_average[i].clone()
 
 
-def siac_update_many(
-    net: IntegratedNetwork,
-    state: LearnerState,
-    batch: Batch,
-    noise_next: torch.Tensor,
-    noise_pi: torch.Tensor,
-    hp: UpdateHyper,
-    gradients: GradientFn = loss_gradients_many,
-) -> LossTerms:
+def siac_update_many(net: IntegratedNetwork, state: LearnerState, batch: Batch, noise_next: torch.Tensor,
+                     noise_pi: torch.Tensor, hp: UpdateHyper, gradients: GradientFn = loss_gradients_many) -> LossTerms:
     """:func:`siac_update` for S seeds at once: every tensor of ``state``, ``batch`` and the noise has a
     leading seed dimension (see :func:`loss_gradients_many`), so each seed gets exactly the update it would
     get alone."""
