@@ -9,6 +9,7 @@ gradient directions).
 from __future__ import annotations
 
 import copy
+import shutil
 
 import pytest
 import torch
@@ -102,6 +103,11 @@ def test_unknown_precision_is_a_config_error():
         SIACConfig(precision="fp8").validate()
 
 
+needs_compiler = pytest.mark.skipif(shutil.which("g++") is None and shutil.which("c++") is None,
+                                    reason="torch.compile on CPU needs a C++ compiler (g++)")
+
+
+@needs_compiler
 def test_compiled_update_equals_the_eager_update():
     eager, compiled = make_learner(), make_learner(compile=True)
     for step in range(3):
@@ -116,6 +122,7 @@ def test_compiled_update_equals_the_eager_update():
 
 
 @pytest.mark.slow
+@needs_compiler
 def test_compiled_group_update_equals_the_eager_group_update():
     seeds = 3
     eager = [make_learner(s) for s in range(seeds)]
