@@ -45,6 +45,10 @@ class AdamState:
                    betas=tuple(state["betas"]), eps=float(state["eps"]), lrs=list(state["lrs"]))
 
 
+#: PyTorch's fused Adam kernel (CPU and CUDA), used by :func:`adam_step_` where it exists.
+_FUSED = hasattr(torch, "_fused_adam_")
+
+
 def adam_step_(params: list[torch.Tensor], grads: list[torch.Tensor], state: AdamState) -> None:
     """One Adam step, in place on ``params`` and ``state`` (Kingma and Ba, Algorithm 1).
 
@@ -66,9 +70,6 @@ def adam_step_(params: list[torch.Tensor], grads: list[torch.Tensor], state: Ada
                 beta2=state.betas[1], weight_decay=0.0, eps=state.eps, amsgrad=False, maximize=False)
         return
     _foreach_adam_step_(params, grads, state, by_lr)
-
-
-_FUSED = hasattr(torch, "_fused_adam_")
 
 
 def _foreach_adam_step_(params, grads, state: AdamState, by_lr: dict[float, list[int]]) -> None:
