@@ -33,6 +33,16 @@ siac:
   init: orthogonal
   batch_growth: true
   mixed_exploration: false
+  helper_buffer_size: 16384
+  helper_hidden_sizes:
+  - 512
+  - 512
+  - 256
+  helper_lr: 0.0002
+  helper_epochs: 10
+  helper_fit_steps: 2000
+  helper_fit_batch_size: 256
+  helper_fit_lr: 0.001
   actor_q_source: online-detached
   reset_each_round: false
   log_std_min: -20.0
