@@ -26,6 +26,12 @@ from siac.algos.siac.schedule import growth_schedule
 ENV = "LunarLanderContinuous-v3"
 
 
+def synchronize(device: str) -> None:
+    """Wait for the device's queued work, so that a wall-clock reading includes it."""
+    if device == "cuda":
+        torch.cuda.synchronize()
+
+
 def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) -> dict[str, float]:
     """Train ``seeds`` seeds together to ``samplings`` samplings each; rates over the part after warm-up."""
     cfg = dataclasses.replace(preset("l5-no-mixed"), **overrides)
@@ -43,12 +49,10 @@ def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) 
             explore_time += time.perf_counter() - start
 
         agent._explore = timed
-    if device == "cuda":
-        torch.cuda.synchronize()
+    synchronize(device)
     start = time.perf_counter()
     group.learn(samplings)
-    if device == "cuda":
-        torch.cuda.synchronize()
+    synchronize(device)
     wall = time.perf_counter() - start
     updates = sum(a.loop.updates for a in agents) / seeds
     for agent in agents:
@@ -79,13 +83,11 @@ def batched_update_rate(seeds: int, batch_size: int, updates: int, device: str =
     gradients = learner.gradients_many()
     for _ in range(3):
         siac_update_many(learner.net, stacked, batch, noise_next, noise_pi, learner.hp, gradients)
-    if device == "cuda":
-        torch.cuda.synchronize()
+    synchronize(device)
     start = time.perf_counter()
     for _ in range(updates):
         siac_update_many(learner.net, stacked, batch, noise_next, noise_pi, learner.hp, gradients)
-    if device == "cuda":
-        torch.cuda.synchronize()
+    synchronize(device)
     for agent in agents:
         agent.close()
     return seeds * updates / (time.perf_counter() - start)

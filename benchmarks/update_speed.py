@@ -11,6 +11,7 @@ Not a test: it prints measurements, it asserts nothing about speed.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import platform
@@ -153,7 +154,7 @@ def update_and_gemm_rates(learner: SIACLearner, n: int, calls: list[tuple[int, i
     gen = torch.Generator().manual_seed(0)
     inputs = [(random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)) for _ in range(8)]
     operands = [(torch.randn(m, k), torch.randn(k, n_), torch.empty(m, n_)) for m, k, n_ in calls]
-    counter = iter(range(10**9))
+    counter = itertools.count()
 
     def update():
         batch, noise = inputs[next(counter) % len(inputs)]
