@@ -20,7 +20,7 @@ import torch
 
 from siac.algos.siac.agent import SIAC
 from siac.algos.siac.config import preset
-from siac.algos.siac.group import SIACGroup
+from siac.algos.siac.group import SIACGroup, StackedPolicy
 from siac.algos.siac.schedule import growth_schedule
 
 ENV = "LunarLanderContinuous-v3"
@@ -39,16 +39,15 @@ def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) 
     group = SIACGroup(agents)
     group.learn(cfg.warmup_steps)
     explore_time = 0.0
-    for agent in agents:
-        explore = agent._explore
+    explore = group._explore
 
-        def timed(total_steps, explore=explore):
-            nonlocal explore_time
-            start = time.perf_counter()
-            explore(total_steps)
-            explore_time += time.perf_counter() - start
+    def timed(*args):
+        nonlocal explore_time
+        start = time.perf_counter()
+        explore(*args)
+        explore_time += time.perf_counter() - start
 
-        agent._explore = timed
+    group._explore = timed
     synchronize(device)
     start = time.perf_counter()
     group.learn(samplings)
@@ -60,6 +59,36 @@ def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) 
     timed_samplings = seeds * (samplings - cfg.warmup_steps)
     return {"seeds": seeds, "samplings_per_seed": samplings, "samplings_per_s": timed_samplings / wall,
             "acting_share": explore_time / wall, "wall_s": wall, "updates_per_seed": updates}
+
+
+def acting_rates(seeds: int, steps: int, device: str = "cpu", compile: bool = False) -> dict[str, float]:
+    """Seconds per exploration step of ``seeds`` seeds for the policy alone: each seed's own forward pass in
+    turn (as seeds trained apart act) against one vectorised pass over their stacked parameters (as a group
+    acts, compiled on request). Both include drawing the noise and copying the actions to the host."""
+    agents = [SIAC(ENV, preset("l5-no-mixed"), seed=100 + s, device=device, eval_every=10**9, progress=False)
+              for s in range(seeds)]
+    obs = torch.randn((seeds, agents[0].obs_dim), generator=torch.Generator().manual_seed(0)).numpy()
+    policy = StackedPolicy(agents[0].net, agents[0].device, compile=compile).stack(agents)
+
+    def one_by_one():
+        for i, agent in enumerate(agents):
+            agent._policy_action(obs[i : i + 1], deterministic=False)
+
+    def together():
+        noise = [torch.randn((1, a.act_dim), generator=a.act_generator, device=device) for a in agents]
+        policy.sample(obs, torch.cat(noise))
+
+    rates = {}
+    for name, fn in (("one_by_one", one_by_one), ("stacked", together)):
+        for _ in range(20):
+            fn()
+        start = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        rates[name] = (time.perf_counter() - start) / steps
+    for agent in agents:
+        agent.close()
+    return {"seeds": seeds, "one_by_one_s_per_step": rates["one_by_one"], "stacked_s_per_step": rates["stacked"]}
 
 
 def batched_update_rate(seeds: int, batch_size: int, updates: int, device: str = "cpu", **overrides) -> float:
@@ -115,7 +144,8 @@ def project(measured: dict[str, float], samplings: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4, 8], help="seed counts to time")
+    parser.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 4, 8],
+                        help="seed counts to train and time (none: skip training)")
     parser.add_argument("--samplings", type=int, default=3024, help="samplings per seed (warm-up included)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -126,11 +156,20 @@ def main() -> None:
     parser.add_argument("--compare-compile", type=int, default=None, metavar="SEEDS",
                         help="first time the vectorised update of SEEDS seeds eager and compiled, and train with the "
                              "faster")
+    parser.add_argument("--acting-seeds", type=int, nargs="*", default=[], metavar="SEEDS",
+                        help="first time one exploration step's policy for these seed counts, seed by seed and stacked")
+    parser.add_argument("--acting-steps", type=int, default=2000, help="steps per --acting-seeds timing")
     parser.add_argument("--json", default=None, help="also write the results to this file")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     output: dict = {"device": args.device, "torch": torch.__version__, "precision": args.precision}
+
+    def save() -> None:  # after every stage, so that a run cut short by a time limit keeps what it measured
+        if args.json:
+            with open(args.json, "w") as handle:
+                json.dump(output, handle, indent=2)
+
     if args.compare_compile:
         rates = {flag: batched_update_rate(args.compare_compile, 128, 200, args.device, compile_update=flag,
                                            precision=args.precision) for flag in (False, True)}
@@ -140,16 +179,27 @@ def main() -> None:
               f"{rates[True]:.0f} seed-updates/s -> training {'compiled' if args.compile_update else 'eager'}",
               flush=True)
     output["compile_update"] = args.compile_update
+    save()
+    if args.acting_seeds:
+        output["acting"] = []
+        for seeds in args.acting_seeds:
+            row = acting_rates(seeds, args.acting_steps, args.device, compile=args.compile_update)
+            output["acting"].append(row)
+            save()
+            print(f"acting, {seeds} seed(s): seed by seed {1e3 * row['one_by_one_s_per_step']:.3f} ms/step, stacked "
+                  f"{1e3 * row['stacked_s_per_step']:.3f} ms/step "
+                  f"({row['one_by_one_s_per_step'] / row['stacked_s_per_step']:.2f}x)", flush=True)
     results = []
     for seeds in args.seeds:
         row = training_rate(seeds, args.samplings, args.device, compile_update=args.compile_update,
                             precision=args.precision)
         results.append(row)
+        output["runs"] = results
+        save()
         scale = f", {row['samplings_per_s'] / results[0]['samplings_per_s']:.2f}x one seed" if seeds > 1 and \
             results[0]["seeds"] == 1 else ""
         print(f"{seeds} seed(s) on {args.device}: {row['samplings_per_s']:.1f} samplings/s in all{scale}; acting "
               f"{100 * row['acting_share']:.1f}% of wall time ({row['wall_s']:.1f} s)", flush=True)
-    output["runs"] = results
     if args.project:
         seeds, samplings = args.project
         measured = next((r for r in results if r["seeds"] == seeds), None)
@@ -158,9 +208,7 @@ def main() -> None:
         seconds = project(measured, samplings)
         output["projection"] = {"seeds": seeds, "samplings": samplings, "wall_s": seconds}
         print(f"projected: {seeds} seeds x {samplings:,} samplings in {seconds / 60:.1f} min", flush=True)
-    if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(output, handle, indent=2)
+    save()
 
 
 if __name__ == "__main__":

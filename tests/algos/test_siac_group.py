@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from siac import SIAC, preset
-from siac.algos.siac.group import SIACGroup
+from siac.algos.siac.group import SIACGroup, StackedPolicy
 
 
 def make(seed, run_dir=None, **overrides):
@@ -44,3 +44,24 @@ def test_a_seed_in_a_group_of_three_matches_it_alone(level, tmp_path):
         assert [a.helper.samples for a in alone] == [g.helper.samples for g in group]
     obs = np.zeros((1, 3), dtype=np.float32)
     assert not np.allclose(group[0].predict(obs), group[1].predict(obs))
+
+
+def test_the_stacked_policy_gives_each_seed_its_own_action():
+    agents = [make(s) for s in (0, 1, 2)]
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((3, 3)).astype(np.float32)
+    noise = torch.randn((3, 1), generator=torch.Generator().manual_seed(1))
+    stacked = StackedPolicy(agents[0].net, agents[0].device).stack(agents).sample(obs, noise)
+    assert stacked.shape == (3, 1) and np.all(np.abs(stacked) <= 1)
+    for i, agent in enumerate(agents):
+        agent.act_generator.manual_seed(7)
+        expected_noise = torch.randn((1, 1), generator=torch.Generator().manual_seed(7))
+        alone = agent._policy_action(obs[i : i + 1], deterministic=False)
+        # the same draw through the stacked pass
+        row = StackedPolicy(agent.net, agent.device).stack([agent]).sample(obs[i : i + 1], expected_noise)
+        np.testing.assert_allclose(row, alone, rtol=1e-5, atol=1e-6)
+        with torch.no_grad():
+            mean, log_std = agent.net.policy(torch.as_tensor(obs[i : i + 1]))
+            own = torch.tanh(mean + log_std.exp() * noise[i : i + 1]).numpy()
+        np.testing.assert_allclose(stacked[i : i + 1], own, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(stacked[0], stacked[1])

@@ -236,32 +236,49 @@ class SIAC:
     def _explore(self, total_steps: int) -> None:
         """Part I (lines 8-17): T steps of the stochastic policy — and, while it is enabled, T steps of the
         helper beside it — then R, the helper switch, R* and phi* (lines 18-25)."""
+        self._begin_round(total_steps)
+        while self.loop.round_step < self.loop.round_length:
+            action = self._policy_action(self.runner.current_obs()[None], deterministic=False)[0]
+            self._explore_step(action, total_steps)
+        self._end_exploration()
+
+    def _begin_round(self, total_steps: int) -> None:
+        """Line 8, at a round's first step (a no-op when resuming mid-round): T, and the helper's line 10."""
+        cfg, loop, helper = self.config, self.loop, self.helper
+        if loop.round_step != 0:
+            return
+        helping = helper is not None and helper.enabled
+        budget = total_steps - loop.env_steps
+        loop.round_length = min(cfg.round_steps, (budget + 1) // 2 if helping else budget)
+        loop.round_reward_sum = 0.0
+        loop.round_helper_steps = 0
+        if cfg.reset_each_round:
+            self.runner.reset()
+        if helping:
+            # Line 10: empty D_on; the helper starts from SIAC's initial state s_1 (the same reset seed).
+            self.runner.current_obs()
+            helper.start_round(self.runner.episode_reset_seed)
+            helper.rounds_enabled += 1
+
+    def _explore_step(self, action: np.ndarray, total_steps: int) -> None:
+        """Lines 11-17 for one step: SIAC's action (drawn by the caller from this agent's acting stream) in the
+        environment, and the helper's step beside it while the helper is enabled."""
+        loop, helper = self.loop, self.helper
+        if not np.all(np.isfinite(action)):
+            raise NonFiniteLossError(f"the policy produced a non-finite action at env step {loop.env_steps}")
+        transition = self.runner.step(action)
+        loop.round_reward_sum += transition.reward
+        loop.round_step += 1
+        self._store(transition)
+        if helper is not None and helper.enabled and loop.env_steps < total_steps:
+            # Lines 15-17: the helper's transition goes into the shared buffer and into D_on.
+            self._store(helper.step(self.helper_generator))
+            loop.round_helper_steps += 1
+
+    def _end_exploration(self) -> None:
+        """Lines 18-25 after the round's T steps, then line 27's schedule for Part II."""
         cfg, loop, helper = self.config, self.loop, self.helper
         helping = helper is not None and helper.enabled
-        if loop.round_step == 0:
-            budget = total_steps - loop.env_steps
-            loop.round_length = min(cfg.round_steps, (budget + 1) // 2 if helping else budget)
-            loop.round_reward_sum = 0.0
-            loop.round_helper_steps = 0
-            if cfg.reset_each_round:
-                self.runner.reset()
-            if helping:
-                # Line 10: empty D_on; the helper starts from SIAC's initial state s_1 (the same reset seed).
-                self.runner.current_obs()
-                helper.start_round(self.runner.episode_reset_seed)
-                helper.rounds_enabled += 1
-        while loop.round_step < loop.round_length:
-            action = self._policy_action(self.runner.current_obs()[None], deterministic=False)[0]
-            if not np.all(np.isfinite(action)):
-                raise NonFiniteLossError(f"the policy produced a non-finite action at env step {loop.env_steps}")
-            transition = self.runner.step(action)
-            loop.round_reward_sum += transition.reward
-            loop.round_step += 1
-            self._store(transition)
-            if helping and loop.env_steps < total_steps:
-                # Lines 15-17: the helper's transition goes into the shared buffer and into D_on.
-                self._store(helper.step(self.helper_generator))
-                loop.round_helper_steps += 1
         # Line 18: R <- kappa * (mean per-step reward of SIAC's own steps) + (1 - kappa) * R.
         round_mean = loop.round_reward_sum / max(loop.round_length, 1)
         loop.exploration_reward = cfg.kappa * round_mean + (1.0 - cfg.kappa) * loop.exploration_reward

@@ -100,7 +100,8 @@ class SIACConfig:
     """... for this many consecutive rounds."""
     compile_update: bool = False
     """Compile the update's loss and gradient computation with torch.compile (on CUDA as a CUDA graph).
-    Same update to float32 rounding; the first rounds pay the compilation time. See docs/performance.md."""
+    Same update to float32 rounding; the first rounds pay the compilation time. Seeds trained together
+    (--seeds) also compile their stacked acting pass. See docs/performance.md."""
     precision: Literal["fp32", "bf16"] = "fp32"
     """Precision of the update's matrix products: fp32, or bf16 autocast (output layers stay fp32). bf16
     is faster where the CPU or GPU has bf16 units, and changes the update slightly (docs/performance.md)."""
