@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -23,3 +25,73 @@ def censored_sample_complexity(reached: Sequence[int | None], budgets: Sequence[
     """Per-seed sample complexity where a seed that never reached the target counts as its budget
     (a lower bound on its true value), so failures are never dropped from a mean."""
     return np.asarray([b if r is None else r for r, b in zip(reached, budgets, strict=True)], dtype=float)
+
+
+def difference_ci(a: Sequence[float], b: Sequence[float], *, confidence: float = 0.95, resamples: int = 10_000,
+                  seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap confidence interval of mean(a) - mean(b), resampling the seeds of each arm
+    independently. With few seeds per arm the interval is too narrow (the bootstrap cannot see beyond the
+    values it has), so read it next to :func:`minimum_detectable_difference`."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.size == 0 or y.size == 0:
+        raise ValueError("no values")
+    rng = np.random.default_rng(seed)
+    diffs = (rng.choice(x, size=(resamples, x.size)).mean(axis=1)
+             - rng.choice(y, size=(resamples, y.size)).mean(axis=1))
+    alpha = (1.0 - confidence) / 2.0
+    return float(np.quantile(diffs, alpha)), float(np.quantile(diffs, 1.0 - alpha))
+
+
+def student_t_cdf(t: float, df: int) -> float:
+    """P(T <= t) for Student's t with ``df`` degrees of freedom (Simpson's rule on the density)."""
+    if df < 1:
+        raise ValueError("df must be >= 1")
+    log_norm = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
+    # Substituting t = tan(u) keeps the integration range finite: P(0 < T <= t) = int_0^atan(t) f(tan u) sec^2 u du.
+    upper = math.atan(abs(t))
+    steps = 2000
+    u = np.linspace(0.0, upper, steps + 1)
+    x = np.tan(u)
+    integrand = np.exp(log_norm - (df + 1) / 2 * np.log1p(x * x / df)) / np.cos(u) ** 2
+    weights = np.ones(steps + 1)
+    weights[1:-1:2], weights[2:-1:2] = 4.0, 2.0
+    half = float((upper / steps / 3.0) * np.dot(weights, integrand))
+    return 0.5 + half if t >= 0 else 0.5 - half
+
+
+def student_t_quantile(p: float, df: int) -> float:
+    """The p-quantile of Student's t with ``df`` degrees of freedom (bisection on :func:`student_t_cdf`)."""
+    if not 0.0 < p < 1.0:
+        raise ValueError("p must be in (0, 1)")
+    low, high = -1e3, 1e3
+    for _ in range(100):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if student_t_cdf(mid, df) < p else (low, mid)
+    return 0.5 * (low + high)
+
+
+def minimum_detectable_difference(std: float, n_per_arm: int, *, alpha: float = 0.05, power: float = 0.8) -> float:
+    """The smallest true difference of means that a two-sided two-sample t-test at level ``alpha`` detects
+    with probability ``power``, for two arms of ``n_per_arm`` seeds whose per-seed values have standard
+    deviation ``std``: (t_{1-alpha/2} + t_{power}) * std * sqrt(2 / n), with 2n - 2 degrees of freedom."""
+    if n_per_arm < 2:
+        raise ValueError("need at least two seeds per arm")
+    df = 2 * n_per_arm - 2
+    return (student_t_quantile(1 - alpha / 2, df) + student_t_quantile(power, df)) * std * math.sqrt(2 / n_per_arm)
+
+
+def permutation_p_value(a: Sequence[float], b: Sequence[float]) -> float:
+    """Exact two-sided permutation p-value of the difference of means: the share of all relabellings of the
+    pooled seeds whose |difference| is at least the observed one. With 3 seeds per arm its smallest
+    possible value is 2/20 = 0.1."""
+    x, y = list(map(float, a)), list(map(float, b))
+    pooled, n = x + y, len(x)
+    observed = abs(np.mean(x) - np.mean(y))
+    total = sum(pooled)
+    count = tries = 0
+    for chosen in itertools.combinations(range(len(pooled)), n):
+        first = sum(pooled[i] for i in chosen)
+        diff = abs(first / n - (total - first) / len(y))
+        count += diff >= observed - 1e-9 * max(1.0, observed)
+        tries += 1
+    return count / tries

@@ -1,0 +1,156 @@
+"""Compare two arms of runs (e.g. L5 against ``l5-no-mixed``): sample complexity per arm with bootstrap
+confidence intervals, their difference, what the number of seeds can detect, the helper's usage, and one
+learning-curve figure with both arms.
+
+    python -m siac.bench.compare --arm L5 runs/ll/l5-s0 runs/ll/l5-s1 runs/ll/l5-s2 \\
+        --arm l5-no-mixed runs/ll/l5-no-mixed-s0 runs/ll/l5-no-mixed-s1 runs/ll/l5-no-mixed-s2 \\
+        [--png curves.png] [--markdown comparison.md]
+
+The first arm is compared against the second. Seeds that never reached the target count at their budget,
+so an arm's mean is a lower bound when some of its seeds failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from siac.bench.metrics import (
+    bootstrap_ci,
+    censored_sample_complexity,
+    difference_ci,
+    minimum_detectable_difference,
+    permutation_p_value,
+)
+from siac.bench.summarize import load_run
+from siac.core.plotting import plot_runs
+
+
+def helper_usage(progress_csv: Path) -> dict[str, float] | None:
+    """How much one run's helper explored, from its progress.csv (one row per round); None without a helper.
+
+    A round counts as *on* when the helper took samplings in it; an on-period is a maximal run of such
+    rounds (each starts with a fit to phi*)."""
+    with progress_csv.open() as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows or "helper_round_samples" not in rows[0] or rows[0]["helper_round_samples"] == "":
+        return None
+    on = [int(r["helper_round_samples"] or 0) > 0 for r in rows]
+    periods, length = [], 0
+    for flag in [*on, False]:
+        if flag:
+            length += 1
+        elif length:
+            periods.append(length)
+            length = 0
+    last = rows[-1]
+    total, helper = int(last["env_steps"]), int(last["helper_samples"] or 0)
+    return {"rounds": len(rows), "rounds_on": sum(on), "periods": len(periods),
+            "longest_period": max(periods, default=0), "mean_period": float(np.mean(periods)) if periods else 0.0,
+            "first_on_samplings": next((int(r["env_steps"]) for r, f in zip(rows, on, strict=True) if f), None),
+            "helper_samples": helper, "samplings": total, "helper_share": helper / total if total else 0.0}
+
+
+def _complexity(value: int | None) -> str:
+    return "—" if value is None else f"{value:,}"
+
+
+def arm_statistics(runs: list[dict]) -> dict[str, float]:
+    values = censored_sample_complexity([r["sample_complexity"] for r in runs], [r["total_env_steps"] for r in runs])
+    low, high = bootstrap_ci(values)
+    return {"values": values, "mean": float(values.mean()), "low": low, "high": high,
+            "std": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+            "reached": sum(r["sample_complexity"] is not None for r in runs), "seeds": len(runs)}
+
+
+def comparison_report(arms: dict[str, list[dict]]) -> str:
+    """Markdown: per-arm sample complexity, the first arm against the second, and the helpers' usage."""
+    name_a, name_b = list(arms)
+    target = arms[name_a][0]["target_return"]
+    stats = {name: arm_statistics(runs) for name, runs in arms.items()}
+    lines = [f"Sample complexity to {target:g} (seeds that never reached it count at their budget):", "",
+             "| arm | seeds | reached | per seed | mean | 95% bootstrap CI | std |", "|---|---|---|---|---|---|---|"]
+    for name, runs in arms.items():
+        s = stats[name]
+        per_seed = ", ".join(f"{r['seed']}: " + _complexity(r["sample_complexity"]) for r in runs)
+        lines.append(f"| {name} | {s['seeds']} | {s['reached']} | {per_seed} | {s['mean']:,.0f} | "
+                     f"{s['low']:,.0f}–{s['high']:,.0f} | {s['std']:,.0f} |")
+    pending = [r for runs in arms.values() for r in runs if r.get("in_progress") and r["sample_complexity"] is None]
+    if pending:
+        lines.append("")
+        lines.append(f"{len(pending)} run(s) still in progress have not reached the target yet, so the means above are "
+                     "only lower bounds; the comparison waits for them.")
+    else:
+        lines += _difference_lines(name_a, name_b, stats)
+    lines += _usage_lines(arms)
+    return "\n".join(lines)
+
+
+def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict]) -> list[str]:
+    a, b = stats[name_a], stats[name_b]
+    diff = a["mean"] - b["mean"]
+    low, high = difference_ci(a["values"], b["values"])
+    lines = ["", f"{name_a} − {name_b}: {diff:+,.0f} samplings ({100 * diff / b['mean']:+.0f} % of {name_b}'s mean); "
+              f"95% bootstrap CI {low:+,.0f} to {high:+,.0f}; exact two-sided permutation p = "
+              f"{permutation_p_value(a['values'], b['values']):.2f}."]
+    n = min(a["seeds"], b["seeds"])
+    if n >= 2:
+        pooled = float(np.sqrt((a["std"] ** 2 + b["std"] ** 2) / 2))
+        mdd = minimum_detectable_difference(pooled, n)
+        lines.append(f"With {n} seeds per arm and the pooled per-seed std of {pooled:,.0f}, a two-sided t-test at 5 % "
+                     f"detects a true difference of {mdd:,.0f} samplings ({100 * mdd / b['mean']:.0f} % of "
+                     f"{name_b}'s mean) with 80 % power; smaller differences are not resolved.")
+    return lines
+
+
+def _usage_lines(arms: dict[str, list[dict]]) -> list[str]:
+    usage_lines = []
+    for name, runs in arms.items():
+        for run in runs:
+            usage = helper_usage(run["path"] / "progress.csv") if (run["path"] / "progress.csv").is_file() else None
+            if usage is None:
+                continue
+            first = usage["first_on_samplings"]
+            usage_lines.append(
+                f"| {name} | {run['seed']} | {usage['rounds_on']} of {usage['rounds']} | {usage['periods']} | "
+                f"{usage['longest_period']} | {'never' if first is None else f'{first:,}'} | "
+                f"{usage['helper_samples']:,} of {usage['samplings']:,} ({100 * usage['helper_share']:.1f} %) |")
+    if not usage_lines:
+        return []
+    return ["", "Helper usage (a round is *on* when the helper explored in it):", "",
+            "| arm | seed | rounds on | on-periods | longest (rounds) | first on at | helper's samplings |",
+            "|---|---|---|---|---|---|---|", *usage_lines]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--arm", nargs="+", action="append", required=True, metavar=("NAME", "RUN_DIR"),
+                        help="an arm's name and its run directories (give exactly two arms)")
+    parser.add_argument("--png", type=Path, default=None, help="write both arms' learning curves (mean ± std)")
+    parser.add_argument("--markdown", type=Path, default=None, help="also write the report to this file")
+    args = parser.parse_args(argv)
+    if len(args.arm) != 2 or any(len(arm) < 2 for arm in args.arm):
+        parser.error("give exactly two --arm NAME RUN_DIR [RUN_DIR ...]")
+    arms = {arm[0]: [load_run(Path(p)) for p in arm[1:]] for arm in args.arm}
+    if len(arms) != 2:
+        parser.error("the two arms need different names")
+    in_progress = [str(r["path"]) for runs in arms.values() for r in runs if r.get("in_progress")]
+    report = comparison_report(arms)
+    if in_progress:
+        report += "\n\n(runs still in progress, counted at their samplings so far: " + ", ".join(in_progress) + ")"
+    print(report)
+    if args.markdown:
+        args.markdown.write_text(report + "\n")
+    if args.png:
+        first = next(iter(arms.values()))[0]
+        plot_runs({name: [r["path"] / "evaluations.csv" for r in runs] for name, runs in arms.items()}, args.png,
+                  title=first["env_id"], target=first["target_return"])
+        print(f"figure: {args.png}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,120 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from siac.bench.compare import helper_usage, main
+from siac.bench.metrics import (
+    difference_ci,
+    minimum_detectable_difference,
+    permutation_p_value,
+    student_t_cdf,
+    student_t_quantile,
+)
+
+
+@pytest.mark.parametrize(("p", "df", "expected"), [(0.975, 1, 12.7062), (0.975, 4, 2.7764), (0.8, 4, 0.9410),
+                                                   (0.975, 30, 2.0423), (0.5, 7, 0.0), (0.025, 4, -2.7764)])
+def test_student_t_quantiles_match_the_tables(p, df, expected):
+    assert student_t_quantile(p, df) == pytest.approx(expected, abs=2e-4)
+
+
+def test_student_t_cdf_of_one_degree_of_freedom_is_the_cauchy_cdf():
+    for t in (-3.0, -0.5, 0.0, 1.0, 10.0):
+        assert student_t_cdf(t, 1) == pytest.approx(0.5 + math.atan(t) / math.pi, abs=1e-7)
+
+
+def test_minimum_detectable_difference_by_hand():
+    # three seeds per arm: (t_0.975,4 + t_0.8,4) * std * sqrt(2/3) = (2.7764 + 0.9410) * 1000 * 0.8165
+    assert minimum_detectable_difference(1000.0, 3) == pytest.approx(3035.3, abs=0.5)
+    assert minimum_detectable_difference(1000.0, 50) < minimum_detectable_difference(1000.0, 3) / 5
+    with pytest.raises(ValueError):
+        minimum_detectable_difference(1.0, 1)
+
+
+def test_permutation_p_value_by_hand():
+    # 3 vs 3 fully separated: only the observed split and its mirror are as extreme, 2 of 20
+    assert permutation_p_value([1, 2, 3], [4, 5, 6]) == pytest.approx(0.1)
+    assert permutation_p_value([1, 2, 3], [1, 2, 3]) == pytest.approx(1.0)
+    # 2 vs 2, [1, 4] vs [2, 3]: observed |2.5 - 2.5| = 0, so every split is at least as extreme
+    assert permutation_p_value([1, 4], [2, 3]) == pytest.approx(1.0)
+    # [0, 10] vs [1, 2]: |5 - 1.5| = 3.5, and every split of the pooled four is at least that far apart (3.5-5.5)
+    assert permutation_p_value([0, 10], [1, 2]) == pytest.approx(1.0)
+    # [0, 1] vs [10, 12]: only the observed split and its mirror reach 10.5
+    assert permutation_p_value([0, 1], [10, 12]) == pytest.approx(2 / 6)
+
+
+def test_difference_ci_of_constant_arms_is_their_difference_and_brackets_it_otherwise():
+    assert difference_ci([5.0, 5.0], [3.0, 3.0]) == (2.0, 2.0)
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(10, 1, 20), rng.normal(8, 1, 20)
+    low, high = difference_ci(a, b)
+    assert low < a.mean() - b.mean() < high and low > 0
+
+
+def write_run(path, seed, sc, budget=4000, helper_rounds=None):
+    path.mkdir(parents=True)
+    (path / "summary.json").write_text(json.dumps({
+        "env_id": "Pendulum-v1", "algo": "siac", "seed": seed, "target_return": -400.0, "sample_complexity": sc,
+        "total_env_steps": budget, "final_mean_return": -300.0, "best_mean_return": -250.0, "wall_time_s": 60.0}))
+    (path / "evaluations.csv").write_text(
+        "env_steps,mean_return,std_return,n_episodes,wall_time_s\n1000,-900,10,5,1\n4000,-300,10,5,3\n")
+    if helper_rounds is not None:
+        lines = ["env_steps,helper_enabled,helper_round_samples,helper_samples"]
+        steps = total = 0
+        for samples in helper_rounds:
+            steps += 100 + samples
+            total += samples
+            lines.append(f"{steps},{int(samples > 0)},{samples},{total}")
+        (path / "progress.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_helper_usage_counts_rounds_periods_and_share(tmp_path):
+    write_run(tmp_path / "r", 0, 2000, helper_rounds=[0, 100, 100, 0, 50, 0])
+    usage = helper_usage(tmp_path / "r" / "progress.csv")
+    assert usage["rounds"] == 6 and usage["rounds_on"] == 3 and usage["periods"] == 2
+    assert usage["longest_period"] == 2 and usage["first_on_samplings"] == 300
+    assert usage["helper_samples"] == 250 and usage["samplings"] == 850
+    assert usage["helper_share"] == pytest.approx(250 / 850)
+
+
+def test_helper_usage_of_a_run_without_a_helper_is_none(tmp_path):
+    (tmp_path / "progress.csv").write_text("env_steps,critic_loss\n100,1.0\n")
+    assert helper_usage(tmp_path / "progress.csv") is None
+
+
+def test_compare_two_arms(tmp_path, capsys):
+    for seed, sc in ((0, 1000), (1, 2000), (2, None)):
+        write_run(tmp_path / f"a{seed}", seed, sc, helper_rounds=[0, 100, 0])
+        write_run(tmp_path / f"b{seed}", seed, 3000 if seed == 1 else None)
+    args = ["--arm", "A", *(str(tmp_path / f"a{s}") for s in range(3)),
+            "--arm", "B", *(str(tmp_path / f"b{s}") for s in range(3)), "--png", str(tmp_path / "c.png"),
+            "--markdown", str(tmp_path / "c.md")]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    # A: 1000, 2000, 4000 (censored) -> 2333; B: 4000, 3000, 4000 -> 3667
+    assert "| A | 3 | 2 | 0: 1,000, 1: 2,000, 2: — | 2,333 |" in out
+    assert "A − B: -1,333 samplings (-36 % of B's mean)" in out
+    # |sum of A's three - 9000| >= 2000 for 8 of the 20 splits of the pooled six
+    assert "permutation p = 0.40" in out and "80 % power" in out
+    assert "| A | 0 | 1 of 3 | 1 | 1 | 300 | 100 of 400 (25.0 %) |" in out
+    assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.md").read_text().strip() == out.split(
+        "\nfigure:")[0].strip()
+
+
+def test_compare_waits_for_runs_in_progress(tmp_path, capsys):
+    write_run(tmp_path / "a", 0, 1000)
+    live = tmp_path / "b"
+    live.mkdir()
+    (live / "config.yaml").write_text("algo: siac\nenv_id: Pendulum-v1\nseed: 1\ntarget_return: -400.0\n")
+    (live / "evaluations.csv").write_text("env_steps,mean_return,std_return,n_episodes,wall_time_s\n1000,-900,10,5,1\n")
+    assert main(["--arm", "A", str(tmp_path / "a"), "--arm", "B", str(live)]) == 0
+    out = capsys.readouterr().out
+    assert "the comparison waits for them" in out and "permutation" not in out
+
+
+def test_compare_needs_two_arms(tmp_path):
+    write_run(tmp_path / "a", 0, 1000)
+    with pytest.raises(SystemExit):
+        main(["--arm", "A", str(tmp_path / "a")])
