@@ -29,15 +29,24 @@ from siac.bench.summarize import load_run
 from siac.core.plotting import plot_runs
 
 
-def helper_usage(progress_csv: Path) -> dict[str, float] | None:
-    """How much one run's helper explored, from its progress.csv (one row per round); None without a helper.
+def helper_usage(progress_csv: Path) -> dict[str, float | int | None]:
+    """How much one run's helper explored, from its progress.csv (one row per round).
 
-    A round counts as *on* when the helper took samplings in it; an on-period is a maximal run of such
-    rounds (each starts with a fit to phi*)."""
+    ``rounds_below_best`` counts the rounds that ended with R < R* (Algorithm 1 line 19), which is logged
+    with or without a helper: in a run without one it shows how often the helper *would* have been switched
+    on. A round counts as *on* when the helper took samplings in it; an on-period is a maximal run of such
+    rounds (each starts with a fit to phi*). The helper fields are None for a run without a helper."""
     with progress_csv.open() as handle:
         rows = list(csv.DictReader(handle))
-    if not rows or "helper_round_samples" not in rows[0] or rows[0]["helper_round_samples"] == "":
-        return None
+    if not rows:
+        raise ValueError(f"{progress_csv} has no rounds")
+    below = sum(float(r["exploration_reward"]) < float(r["best_exploration_reward"]) for r in rows)
+    usage: dict[str, float | int | None] = {
+        "rounds": len(rows), "rounds_below_best": below, "samplings": int(rows[-1]["env_steps"]),
+        "rounds_on": None, "periods": None, "longest_period": None, "first_on_samplings": None,
+        "helper_samples": None, "helper_share": None}
+    if not rows[0].get("helper_round_samples"):
+        return usage
     on = [int(r["helper_round_samples"] or 0) > 0 for r in rows]
     periods, length = [], 0
     for flag in [*on, False]:
@@ -46,12 +55,11 @@ def helper_usage(progress_csv: Path) -> dict[str, float] | None:
         elif length:
             periods.append(length)
             length = 0
-    last = rows[-1]
-    total, helper = int(last["env_steps"]), int(last["helper_samples"] or 0)
-    return {"rounds": len(rows), "rounds_on": sum(on), "periods": len(periods),
-            "longest_period": max(periods, default=0), "mean_period": float(np.mean(periods)) if periods else 0.0,
-            "first_on_samplings": next((int(r["env_steps"]) for r, f in zip(rows, on, strict=True) if f), None),
-            "helper_samples": helper, "samplings": total, "helper_share": helper / total if total else 0.0}
+    helper = int(rows[-1]["helper_samples"] or 0)
+    usage.update(rounds_on=sum(on), periods=len(periods), longest_period=max(periods, default=0),
+                 first_on_samplings=next((int(r["env_steps"]) for r, f in zip(rows, on, strict=True) if f), None),
+                 helper_samples=helper, helper_share=helper / usage["samplings"] if usage["samplings"] else 0.0)
+    return usage
 
 
 def _complexity(value: int | None) -> str:
@@ -107,22 +115,25 @@ def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict]) -> list[
 
 
 def _usage_lines(arms: dict[str, list[dict]]) -> list[str]:
-    usage_lines = []
+    rows = []
     for name, runs in arms.items():
         for run in runs:
-            usage = helper_usage(run["path"] / "progress.csv") if (run["path"] / "progress.csv").is_file() else None
-            if usage is None:
+            if not (run["path"] / "progress.csv").is_file():
                 continue
-            first = usage["first_on_samplings"]
-            usage_lines.append(
-                f"| {name} | {run['seed']} | {usage['rounds_on']} of {usage['rounds']} | {usage['periods']} | "
-                f"{usage['longest_period']} | {'never' if first is None else f'{first:,}'} | "
-                f"{usage['helper_samples']:,} of {usage['samplings']:,} ({100 * usage['helper_share']:.1f} %) |")
-    if not usage_lines:
+            u = helper_usage(run["path"] / "progress.csv")
+            if u["rounds_on"] is None:
+                helper = "no helper | — | — | — | —"
+            else:
+                first = "never" if u["first_on_samplings"] is None else f"{u['first_on_samplings']:,}"
+                helper = (f"{u['rounds_on']} | {u['periods']} | {u['longest_period']} | {first} | "
+                          f"{u['helper_samples']:,} of {u['samplings']:,} ({100 * u['helper_share']:.1f} %)")
+            rows.append(f"| {name} | {run['seed']} | {u['rounds']} | {u['rounds_below_best']} | {helper} |")
+    if not rows:
         return []
-    return ["", "Helper usage (a round is *on* when the helper explored in it):", "",
-            "| arm | seed | rounds on | on-periods | longest (rounds) | first on at | helper's samplings |",
-            "|---|---|---|---|---|---|---|", *usage_lines]
+    return ["", "Helper usage per run: rounds that ended with R < R* (line 19; in a run without a helper, the rounds "
+            "it would have been switched on), and rounds *on* (the helper explored in them):", "",
+            "| arm | seed | rounds | R < R* | rounds on | on-periods | longest (rounds) | first on at | "
+            "helper's samplings |", "|---|---|---|---|---|---|---|---|---|", *rows]
 
 
 def main(argv: list[str] | None = None) -> int:

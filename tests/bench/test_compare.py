@@ -61,27 +61,32 @@ def write_run(path, seed, sc, budget=4000, helper_rounds=None):
     (path / "evaluations.csv").write_text(
         "env_steps,mean_return,std_return,n_episodes,wall_time_s\n1000,-900,10,5,1\n4000,-300,10,5,3\n")
     if helper_rounds is not None:
-        lines = ["env_steps,helper_enabled,helper_round_samples,helper_samples"]
+        lines = ["env_steps,exploration_reward,best_exploration_reward,helper_enabled,helper_round_samples,"
+                 "helper_samples"]
         steps = total = 0
         for samples in helper_rounds:
             steps += 100 + samples
             total += samples
-            lines.append(f"{steps},{int(samples > 0)},{samples},{total}")
+            below = 1.0 if samples else 2.0  # R < R* = 2 in the rounds the helper explores
+            lines.append(f"{steps},{below},2.0,{int(samples > 0)},{samples},{total}")
         (path / "progress.csv").write_text("\n".join(lines) + "\n")
 
 
 def test_helper_usage_counts_rounds_periods_and_share(tmp_path):
     write_run(tmp_path / "r", 0, 2000, helper_rounds=[0, 100, 100, 0, 50, 0])
     usage = helper_usage(tmp_path / "r" / "progress.csv")
-    assert usage["rounds"] == 6 and usage["rounds_on"] == 3 and usage["periods"] == 2
+    assert usage["rounds"] == 6 and usage["rounds_below_best"] == 3
+    assert usage["rounds_on"] == 3 and usage["periods"] == 2
     assert usage["longest_period"] == 2 and usage["first_on_samplings"] == 300
     assert usage["helper_samples"] == 250 and usage["samplings"] == 850
     assert usage["helper_share"] == pytest.approx(250 / 850)
 
 
-def test_helper_usage_of_a_run_without_a_helper_is_none(tmp_path):
-    (tmp_path / "progress.csv").write_text("env_steps,critic_loss\n100,1.0\n")
-    assert helper_usage(tmp_path / "progress.csv") is None
+def test_helper_usage_of_a_run_without_a_helper_counts_only_r_below_r_star(tmp_path):
+    (tmp_path / "progress.csv").write_text(
+        "env_steps,exploration_reward,best_exploration_reward\n100,-1.0,-1.0\n200,-1.5,-1.0\n300,-0.5,-0.5\n")
+    usage = helper_usage(tmp_path / "progress.csv")
+    assert usage["rounds"] == 3 and usage["rounds_below_best"] == 1 and usage["rounds_on"] is None
 
 
 def test_compare_two_arms(tmp_path, capsys):
@@ -98,7 +103,7 @@ def test_compare_two_arms(tmp_path, capsys):
     assert "A − B: -1,333 samplings (-36 % of B's mean)" in out
     # |sum of A's three - 9000| >= 2000 for 8 of the 20 splits of the pooled six
     assert "permutation p = 0.40" in out and "80 % power" in out
-    assert "| A | 0 | 1 of 3 | 1 | 1 | 300 | 100 of 400 (25.0 %) |" in out
+    assert "| A | 0 | 3 | 1 | 1 | 1 | 1 | 300 | 100 of 400 (25.0 %) |" in out
     assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.md").read_text().strip() == out.split(
         "\nfigure:")[0].strip()
 
