@@ -239,6 +239,8 @@ def main() -> None:
     parser.add_argument("--acting-steps", type=int, default=3000)
     parser.add_argument("--seed-groups", type=int, nargs="*", default=[1, 2, 4],
                         help="numbers of seeds to update together (vectorised) at N=128")
+    parser.add_argument("--seed-group-updates", type=int, default=None,
+                        help="timed updates per variant for --seed-groups (default: a tenth of --updates, at least 5)")
     parser.add_argument("--execution", nargs="*", default=list(EXECUTION_OPTIONS), choices=list(EXECUTION_OPTIONS),
                         help="execution options of the update to time against each other")
     parser.add_argument("--training-seeds", type=int, nargs="*", default=[1, 2, 4, 8],
@@ -276,7 +278,8 @@ def main() -> None:
               f"GEMMs as bare torch.mm: {gemm_rate:.1f} updates/s ({row['bare_gemm_gflops']:.1f} GFLOP/s); "
               f"ratio {ratio:.2f}")
     if args.seed_groups:
-        groups = seed_group_rates(128, max(5, args.updates // 10), tuple(args.seed_groups))
+        group_updates = args.seed_group_updates or max(5, args.updates // 10)
+        groups = seed_group_rates(128, group_updates, tuple(args.seed_groups))
         results["seed_groups"] = groups
         for seeds, row in groups.items():
             print(f"{seeds} seed(s), N=128: {row['batched_seed_updates_per_s']:.1f} seed-updates/s vectorised, "
