@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One run on a machine with one CUDA GPU, under 6 minutes end to end:
-#   1. the CUDA update (eager and compiled) against the CPU update on the same inputs;
+#   1. the CUDA update and the stacked acting pass (eager and compiled) against the CPU path on the same inputs;
 #   2. the vectorised update of 32 seeds eager against compiled (CUDA graph), keeping the faster, and the
 #      acting pass of 1, 8 and 32 seeds, seed by seed against stacked;
 #   3. aggregate samplings/s for 1, 8 and 32 LunarLanderContinuous seeds over 20,000 samplings each;

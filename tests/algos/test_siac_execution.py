@@ -161,3 +161,22 @@ def test_cuda_update_equals_the_cpu_update(compile):
             torch.testing.assert_close(terms_gpu[key].cpu(), terms_cpu[key], rtol=1e-4, atol=1e-5, msg=key)
     for (name, x), y in zip(cpu.net.state_dict().items(), gpu.net.state_dict().values(), strict=True):
         torch.testing.assert_close(y.cpu(), x, rtol=1e-4, atol=1e-5, msg=name)
+
+
+@cuda
+@pytest.mark.parametrize("compile", [False, True], ids=["eager", "compiled"])
+def test_cuda_stacked_policy_equals_the_cpu_one(compile):
+    import numpy as np
+
+    from siac import SIAC, preset
+    from siac.algos.siac.group import StackedPolicy
+
+    torch.backends.cuda.matmul.allow_tf32 = False
+    cfg = preset("l5-no-mixed", width=32)
+    agents = {device: [SIAC("Pendulum-v1", cfg, seed=s, device=device, progress=False) for s in range(4)]
+              for device in ("cpu", "cuda")}
+    obs = np.random.default_rng(0).standard_normal((4, 3)).astype(np.float32)
+    noise = torch.randn((4, 1), generator=torch.Generator().manual_seed(1))
+    cpu = StackedPolicy(agents["cpu"][0].net, torch.device("cpu")).stack(agents["cpu"]).sample(obs, noise)
+    gpu = StackedPolicy(agents["cuda"][0].net, torch.device("cuda"), compile=compile).stack(agents["cuda"])
+    np.testing.assert_allclose(gpu.sample(obs, noise.cuda()), cpu, rtol=1e-4, atol=1e-5)
