@@ -62,6 +62,16 @@ def helper_usage(progress_csv: Path) -> dict[str, float | int | None]:
     return usage
 
 
+def curve_mean(evaluations_csv: Path) -> float:
+    """The mean of a run's evaluated returns: with evaluations at a fixed period, the area under its learning
+    curve divided by its length, a summary that does not depend on a target."""
+    with evaluations_csv.open() as handle:
+        returns = [float(row["mean_return"]) for row in csv.DictReader(handle)]
+    if not returns:
+        raise ValueError(f"{evaluations_csv} has no evaluations")
+    return float(np.mean(returns))
+
+
 def _complexity(value: int | None) -> str:
     return "—" if value is None else f"{value:,}"
 
@@ -86,6 +96,16 @@ def comparison_report(arms: dict[str, list[dict]]) -> str:
         per_seed = ", ".join(f"{r['seed']}: " + _complexity(r["sample_complexity"]) for r in runs)
         lines.append(f"| {name} | {s['seeds']} | {s['reached']} | {per_seed} | {s['mean']:,.0f} | "
                      f"{s['low']:,.0f}–{s['high']:,.0f} | {s['std']:,.0f} |")
+    lines += ["", "Evaluated return (mean over each run's evaluations, i.e. the area under its learning curve per "
+              "sampling, and the last evaluation), mean over seeds with a 95% bootstrap CI:", "",
+              "| arm | mean over evaluations | last evaluation |", "|---|---|---|"]
+    for name, runs in arms.items():
+        cells = []
+        curves = [curve_mean(r["path"] / "evaluations.csv") for r in runs]
+        for values in (curves, [r["final_mean_return"] for r in runs]):
+            low, high = bootstrap_ci(values)
+            cells.append(f"{np.mean(values):.1f} ({low:.1f} to {high:.1f})")
+        lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
     pending = [r for runs in arms.values() for r in runs if r.get("in_progress") and r["sample_complexity"] is None]
     if pending:
         lines.append("")

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from siac.bench.compare import helper_usage, main
+from siac.bench.compare import curve_mean, helper_usage, main
 from siac.bench.metrics import (
     difference_ci,
     minimum_detectable_difference,
@@ -72,6 +72,11 @@ def write_run(path, seed, sc, budget=4000, helper_rounds=None):
         (path / "progress.csv").write_text("\n".join(lines) + "\n")
 
 
+def test_curve_mean_is_the_mean_evaluated_return(tmp_path):
+    write_run(tmp_path / "r", 0, 2000)
+    assert curve_mean(tmp_path / "r" / "evaluations.csv") == pytest.approx(-600.0)
+
+
 def test_helper_usage_counts_rounds_periods_and_share(tmp_path):
     write_run(tmp_path / "r", 0, 2000, helper_rounds=[0, 100, 100, 0, 50, 0])
     usage = helper_usage(tmp_path / "r" / "progress.csv")
@@ -104,6 +109,8 @@ def test_compare_two_arms(tmp_path, capsys):
     # |sum of A's three - 9000| >= 2000 for 8 of the 20 splits of the pooled six
     assert "permutation p = 0.40" in out and "80 % power" in out
     assert "| A | 0 | 3 | 1 | 1 | 1 | 1 | 300 | 100 of 400 (25.0 %) |" in out
+    # every run's evaluations are -900 and -300 (mean -600), its summary's last evaluation -300
+    assert "| A | -600.0 (-600.0 to -600.0) | -300.0 (-300.0 to -300.0) |" in out
     assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.md").read_text().strip() == out.split(
         "\nfigure:")[0].strip()
 
