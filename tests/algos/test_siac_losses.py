@@ -18,7 +18,7 @@ from siac.algos.siac.losses import (
     soft_td_target,
     temperature_loss,
 )
-from siac.algos.siac.networks import IntegratedNetwork
+from siac.algos.siac.networks import IntegratedNetwork, evaluate
 from siac.core.distributions import tanh_gaussian_log_prob, tanh_gaussian_sample
 from siac.core.types import Batch
 
@@ -217,10 +217,23 @@ def test_update_moves_only_what_it_should_and_target_by_polyak():
         assert torch.equal(p.detach(), learner.state.params[n])
 
 
-def test_functional_call_paths_agree_with_module_methods():
+@pytest.mark.parametrize("options", [{}, {"combine": "concat"}, {"internal": "mlp"}, {"layout": "text"}])
+def test_evaluate_paths_agree_with_module_methods_and_functional_call(options):
     torch.manual_seed(0)
-    net = IntegratedNetwork(OBS, ACT, width=16, combine="concat")
-    params = dict(net.named_parameters())
+    net = IntegratedNetwork(OBS, ACT, width=16, **options)
+    params = {n: p.detach() * 1.5 for n, p in net.named_parameters()}  # parameters other than the module's
     obs, act = torch.randn(3, OBS), torch.rand(3, ACT)
-    torch.testing.assert_close(functional_call(net, params, ("q_values", obs, act)), net.q_values(obs, act))
-    torch.testing.assert_close(functional_call(net, params, ("policy", obs)), net.policy(obs))
+    for method, args in (("q_values", (obs, act)), ("policy", (obs,))):
+        expected = functional_call(net, params, (method, *args))
+        assert all(torch.equal(x, y) for x, y in zip(evaluate(net, params, method, *args), expected, strict=True))
+    own = dict(net.named_parameters())
+    torch.testing.assert_close(evaluate(net, own, "q_values", obs, act), net.q_values(obs, act))
+    torch.testing.assert_close(evaluate(net, own, "policy", obs), net.policy(obs))
+
+
+@pytest.mark.parametrize("options", [{}, {"combine": "concat"}, {"internal": "mlp"}, {"layout": "text"}])
+def test_the_network_ties_no_parameters(options):
+    """evaluate() skips functional_call's tied-weights bookkeeping, which is right only for untied networks."""
+    net = IntegratedNetwork(OBS, ACT, width=16, **options)
+    all_params = list(net.named_parameters(remove_duplicate=False))
+    assert len({id(p) for _, p in all_params}) == len(all_params) == len(dict(net.named_parameters()))

@@ -19,7 +19,6 @@ from contextlib import ExitStack
 
 import numpy as np
 import torch
-from torch.func import functional_call
 
 from siac.core.distributions import tanh_gaussian_sample
 from siac.core.session import TrainingSession
@@ -27,6 +26,7 @@ from siac.core.types import Batch
 
 from .agent import PROGRESS_FIELDS, SIAC
 from .learner import siac_update_many, stack_states, unstack_into
+from .networks import evaluate
 
 
 class StackedPolicy:
@@ -39,7 +39,7 @@ class StackedPolicy:
     def __init__(self, net: torch.nn.Module, device: torch.device, compile: bool = False):
         self.net, self.device = net, device
         self.params: dict[str, torch.Tensor] = {}
-        self._policy = torch.func.vmap(lambda p, o: functional_call(net, p, ("policy", o)))
+        self._policy = torch.func.vmap(lambda p, o: evaluate(net, p, "policy", o))
         if compile:
             self._policy = torch.compile(self._policy)
 

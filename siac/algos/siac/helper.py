@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from torch.func import functional_call
 
 from siac.algos.ppo.config import PPOConfig
 from siac.algos.ppo.learner import PPOLearner
@@ -28,7 +27,7 @@ from siac.core.loop import EnvRunner
 from siac.core.returns import generalized_advantages
 from siac.core.rollout import Rollout
 
-from .networks import IntegratedNetwork
+from .networks import IntegratedNetwork, evaluate
 
 
 @dataclass(frozen=True)
@@ -71,13 +70,13 @@ def soft_values(net: IntegratedNetwork, params: dict[str, torch.Tensor], obs: to
                 samples: int, generator: torch.Generator) -> torch.Tensor:
     """V*(s) = E_{a ~ pi*}[min_j Q*_j(s, a) - alpha log pi*(a|s)], by Monte Carlo over ``samples`` actions."""
     with torch.no_grad():
-        code = functional_call(net, params, ("encode_state", obs))
-        mean, log_std = functional_call(net, params, ("policy_from_code", code))
+        code = evaluate(net, params, "encode_state", obs)
+        mean, log_std = evaluate(net, params, "policy_from_code", code)
         total = torch.zeros(obs.shape[0], device=obs.device)
         for _ in range(samples):
             noise = torch.randn(mean.shape, generator=generator, device=obs.device)
             action, log_prob = tanh_gaussian_sample(mean, log_std, noise)
-            q1, q2 = functional_call(net, params, ("q_from_code", code, action))
+            q1, q2 = evaluate(net, params, "q_from_code", code, action)
             total += torch.minimum(q1, q2) - alpha * log_prob
         return total / samples
 
@@ -115,8 +114,8 @@ class MixedExplorationHelper:
         for _ in range(s.fit_steps):
             obs = buffer.sample(s.fit_batch_size, generator).obs
             with torch.no_grad():
-                code = functional_call(net, best_params, ("encode_state", obs))
-                target_mean, target_log_std = functional_call(net, best_params, ("policy_from_code", code))
+                code = evaluate(net, best_params, "encode_state", obs)
+                target_mean, target_log_std = evaluate(net, best_params, "policy_from_code", code)
             mean, log_std = self.policy.distribution_params(obs)
             kl = gaussian_kl(mean, log_std, target_mean, target_log_std).mean()
             policy_opt.zero_grad(set_to_none=True)
@@ -138,8 +137,8 @@ class MixedExplorationHelper:
     @torch.no_grad()
     def kl_to(self, net: IntegratedNetwork, best_params: dict[str, torch.Tensor], obs: torch.Tensor) -> float:
         """Mean closed-form KL(helper || phi*) over ``obs``, in nats."""
-        code = functional_call(net, best_params, ("encode_state", obs))
-        target_mean, target_log_std = functional_call(net, best_params, ("policy_from_code", code))
+        code = evaluate(net, best_params, "encode_state", obs)
+        target_mean, target_log_std = evaluate(net, best_params, "policy_from_code", code)
         mean, log_std = self.policy.distribution_params(obs)
         return float(gaussian_kl(mean, log_std, target_mean, target_log_std).mean())
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import torch
-from torch.func import functional_call, grad
+from torch.func import grad
 
 from siac.core.distributions import tanh_gaussian_sample
 from siac.core.optim import AdamState, adam_step_
@@ -30,7 +30,7 @@ from .losses import (
     soft_td_target,
     temperature_loss,
 )
-from .networks import IntegratedNetwork
+from .networks import IntegratedNetwork, evaluate
 
 Params = dict[str, torch.Tensor]
 
@@ -56,10 +56,10 @@ def compute_target(net: IntegratedNetwork, target_params: Params, batch: Batch, 
                    alpha: torch.Tensor, gamma: float) -> torch.Tensor:
     """Algorithm 1 lines 29-30: a' ~ pi_phi'(s'), then the soft twin-min target, all from phi'."""
     with torch.no_grad():
-        next_code = functional_call(net, target_params, ("encode_state", batch.next_obs))
-        mean, log_std = functional_call(net, target_params, ("policy_from_code", next_code))
+        next_code = evaluate(net, target_params, "encode_state", batch.next_obs)
+        mean, log_std = evaluate(net, target_params, "policy_from_code", next_code)
         next_action, next_log_prob = tanh_gaussian_sample(mean, log_std, noise_next)
-        nq1, nq2 = functional_call(net, target_params, ("q_from_code", next_code, next_action))
+        nq1, nq2 = evaluate(net, target_params, "q_from_code", next_code, next_action)
         return soft_td_target(batch.reward, batch.terminated, nq1, nq2, next_log_prob, alpha, gamma)
 
 
@@ -82,22 +82,22 @@ def compute_loss_terms(
     through the sampled action and its log-probability.
     """
     alpha = log_alpha.exp().detach()
-    state_code = functional_call(net, params, ("encode_state", batch.obs))
-    q1, q2 = functional_call(net, params, ("q_from_code", state_code, batch.action))
+    state_code = evaluate(net, params, "encode_state", batch.obs)
+    q1, q2 = evaluate(net, params, "q_from_code", state_code, batch.action)
     loss = critic_loss(q1, q2, target)
     new_average, reliability = reliability_update(loss_average, loss.detach(), hp.tau)
     if hp.reliability_override is not None:
         reliability = torch.full_like(reliability, hp.reliability_override)
 
-    mean, log_std = functional_call(net, params, ("policy_from_code", state_code))
+    mean, log_std = evaluate(net, params, "policy_from_code", state_code)
     action, log_prob = tanh_gaussian_sample(mean, log_std, noise_pi)
     if hp.actor_q_source == "online-detached":
         frozen = {name: value.detach() for name, value in params.items()}
-        q1_pi, q2_pi = functional_call(net, frozen, ("q_from_code", state_code.detach(), action))
+        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code.detach(), action)
     else:
         frozen = {name: value.detach() for name, value in target_params.items()}
-        target_code = functional_call(net, frozen, ("encode_state", batch.obs))
-        q1_pi, q2_pi = functional_call(net, frozen, ("q_from_code", target_code, action))
+        target_code = evaluate(net, frozen, "encode_state", batch.obs)
+        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", target_code, action)
     objective = actor_objective(q1_pi, q2_pi, log_prob, alpha)
     alpha_loss = temperature_loss(log_alpha, log_prob.detach(), hp.target_entropy)
     return {"critic": loss, "actor": objective, "temperature": alpha_loss, "reliability": reliability,

@@ -11,8 +11,8 @@ literal reading of the text (encoders to m, internal network m -> 2^L * m), abou
 docs/paper-fidelity.md.
 
 All methods take and return tensors with a leading batch dimension. ``forward(method, *args)`` dispatches
-to a method by name so that :func:`torch.func.functional_call` can evaluate any path with an explicit
-parameter dictionary (the learner's update is a pure function of its parameters).
+to a method by name so that :func:`evaluate` can run any path with an explicit parameter dictionary (the
+learner's update is a pure function of its parameters).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from typing import Literal
 
 import torch
 from torch import nn
+from torch.func import functional_call
 
 from siac.core.nn import Activation, InitScheme, init_linear, make_activation, mlp
 
@@ -30,6 +31,16 @@ Combine = Literal["add", "concat"]
 
 #: Parameter-name prefixes of the blocks that the actor and critic share (theta intersect w).
 SHARED_PREFIXES = ("state_encoder.", "internal.")
+
+
+def evaluate(net: nn.Module, params: dict[str, torch.Tensor], method: str, *args: torch.Tensor):
+    """``net.<method>(*args)`` computed with ``params`` in place of the module's own parameters.
+
+    :func:`torch.func.functional_call` without its tied-weights bookkeeping: the integrated network ties no
+    parameters (``test_the_network_ties_no_parameters``), and the bookkeeping made each of the update's
+    seven calls about twice as expensive in Python (the update ran 7 % faster without it).
+    """
+    return functional_call(net, params, (method, *args), tie_weights=False)
 
 
 class DenseInternal(nn.Module):
