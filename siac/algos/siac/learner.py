@@ -56,8 +56,7 @@ def compute_target(net: IntegratedNetwork, target_params: Params, batch: Batch, 
                    alpha: torch.Tensor, gamma: float) -> torch.Tensor:
     """Algorithm 1 lines 29-30: a' ~ pi_phi'(s'), then the soft twin-min target, all from phi'."""
     with torch.no_grad():
-        next_code = evaluate(net, target_params, "encode_state", batch.next_obs)
-        mean, log_std = evaluate(net, target_params, "policy_from_code", next_code)
+        next_code, (mean, log_std) = evaluate(net, target_params, "code_and_policy", batch.next_obs)
         next_action, next_log_prob = tanh_gaussian_sample(mean, log_std, noise_next)
         nq1, nq2 = evaluate(net, target_params, "q_from_code", next_code, next_action)
         return soft_td_target(batch.reward, batch.terminated, nq1, nq2, next_log_prob, alpha, gamma)
@@ -82,14 +81,12 @@ def compute_loss_terms(
     through the sampled action and its log-probability.
     """
     alpha = log_alpha.exp().detach()
-    state_code = evaluate(net, params, "encode_state", batch.obs)
-    q1, q2 = evaluate(net, params, "q_from_code", state_code, batch.action)
+    state_code, (q1, q2), (mean, log_std) = evaluate(net, params, "both_paths", batch.obs, batch.action)
     loss = critic_loss(q1, q2, target)
     new_average, reliability = reliability_update(loss_average, loss.detach(), hp.tau)
     if hp.reliability_override is not None:
         reliability = torch.full_like(reliability, hp.reliability_override)
 
-    mean, log_std = evaluate(net, params, "policy_from_code", state_code)
     action, log_prob = tanh_gaussian_sample(mean, log_std, noise_pi)
     if hp.actor_q_source == "online-detached":
         frozen = {name: value.detach() for name, value in params.items()}

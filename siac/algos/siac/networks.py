@@ -154,6 +154,17 @@ class IntegratedNetwork(nn.Module):
         features = self.internal(self._combine(state_code, self.action_encoder(action)))
         return self.q1_head(features).squeeze(-1), self.q2_head(features).squeeze(-1)
 
+    def code_and_policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """The state code and the actor path on it: (code, (mean, log_std))."""
+        code = self.encode_state(obs)
+        return code, self.policy_from_code(code)
+
+    def both_paths(self, obs: torch.Tensor, action: torch.Tensor):
+        """Both paths on one state code: (code, (q1, q2), (mean, log_std)). One call instead of three is
+        what the update needs, and each :func:`evaluate` call costs a parameter swap."""
+        code = self.encode_state(obs)
+        return code, self.q_from_code(code, action), self.policy_from_code(code)
+
     def policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.policy_from_code(self.encode_state(obs))
 
