@@ -4,8 +4,8 @@ projected wall time of a larger grid from it.
     python benchmarks/throughput.py --seeds 1 2 4 8 --samplings 3024 [--device cuda] [--compile-update]
 
 Each seed count trains fresh agents (development seeds 100, 101, ...) on LunarLanderContinuous with the
-``l5-no-mixed`` preset and no evaluation, times everything after the 1,024-step warm-up, and reports the
-share of that time spent exploring (observation -> action -> environment step -> replay insert).
+``l5-no-mixed`` preset and no periodic evaluation, times everything after the 1,024-step warm-up except the
+final evaluation that ends training, and reports the share of that time spent exploring (observation -> action -> environment step -> replay insert).
 Not a test: it prints measurements and asserts nothing about speed.
 """
 
@@ -33,7 +33,8 @@ def synchronize(device: str) -> None:
 
 
 def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) -> dict[str, float]:
-    """Train ``seeds`` seeds together to ``samplings`` samplings each; rates over the part after warm-up."""
+    """Train ``seeds`` seeds together to ``samplings`` samplings each; rates over the part after warm-up,
+    without the final evaluation."""
     cfg = dataclasses.replace(preset("l5-no-mixed"), **overrides)
     agents = [SIAC(ENV, cfg, seed=100 + s, device=device, eval_every=10**9, progress=False) for s in range(seeds)]
     group = SIACGroup(agents)
@@ -48,17 +49,31 @@ def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) 
         explore_time += time.perf_counter() - start
 
     group._explore = timed
+    # Training ends with one evaluation per seed (100 episodes), which is not training throughput.
+    eval_time = 0.0
+    for agent in agents:
+        evaluate = agent.evaluate
+
+        def timed_evaluate(*args, evaluate=evaluate):
+            nonlocal eval_time
+            start = time.perf_counter()
+            result = evaluate(*args)
+            eval_time += time.perf_counter() - start
+            return result
+
+        agent.evaluate = timed_evaluate
     synchronize(device)
     start = time.perf_counter()
     group.learn(samplings)
     synchronize(device)
-    wall = time.perf_counter() - start
+    wall = time.perf_counter() - start - eval_time
     updates = sum(a.loop.updates for a in agents) / seeds
     for agent in agents:
         agent.close()
     timed_samplings = seeds * (samplings - cfg.warmup_steps)
     return {"seeds": seeds, "samplings_per_seed": samplings, "samplings_per_s": timed_samplings / wall,
-            "acting_share": explore_time / wall, "wall_s": wall, "updates_per_seed": updates}
+            "acting_share": explore_time / wall, "wall_s": wall, "updates_per_seed": updates,
+            "final_evaluation_s": eval_time}
 
 
 def acting_rates(seeds: int, steps: int, device: str = "cpu", compile: bool = False) -> dict[str, float]:
