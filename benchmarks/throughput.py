@@ -5,7 +5,8 @@ projected wall time of a larger grid from it.
 
 Each seed count trains fresh agents (development seeds 100, 101, ...) on LunarLanderContinuous with the
 ``l5-no-mixed`` preset and no periodic evaluation, times everything after the 1,024-step warm-up except the
-final evaluation that ends training, and reports the share of that time spent exploring (observation -> action -> environment step -> replay insert).
+final evaluation that ends training, and reports the share of that time spent exploring (observation ->
+action -> environment step -> replay insert).
 Not a test: it prints measurements and asserts nothing about speed.
 """
 
