@@ -3,7 +3,8 @@
 #   1. the CUDA update and the stacked acting pass (eager and compiled) against the CPU path on the same inputs;
 #   2. the vectorised update of 32 seeds eager against compiled (CUDA graph), keeping the faster, and the
 #      acting pass of 1, 8 and 32 seeds, seed by seed against stacked;
-#   3. aggregate samplings/s for 1, 8 and 32 LunarLanderContinuous seeds over 20,000 samplings each;
+#   3. aggregate samplings/s for 32, 1 and 8 LunarLanderContinuous seeds over 20,000 samplings each (32 first:
+#      the projection needs it), the first round after the warm-up untimed (it compiles);
 #   4. the projected wall time of 32 seeds x 150,000 samplings.
 #
 #   bash benchmarks/gpu.sh [RESULTS_DIR]        (default benchmarks/results/gpu)
@@ -23,10 +24,10 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | 
 git rev-parse --short HEAD 2>/dev/null | tee -a "$out/gpu.txt"
 
 echo "== 1. CUDA path against the CPU path"
-timeout 100 python -m pytest -q -p no:cacheprovider tests/algos/test_siac_execution.py -k cuda 2>&1 | tee "$out/check.log"
+timeout 80 python -m pytest -q -p no:cacheprovider tests/algos/test_siac_execution.py -k cuda 2>&1 | tee "$out/check.log"
 echo "== 2-4. throughput"
-timeout 240 python benchmarks/throughput.py --device cuda --compare-compile 32 --acting-seeds 1 8 32 --acting-steps 500 --seeds 1 8 32 --samplings 20000 \
+timeout 270 python benchmarks/throughput.py --device cuda --compare-compile 32 --acting-seeds 1 8 32 --acting-steps 500 --seeds 32 1 8 --samplings 20000 --untimed-rounds 1 \
   --project 32 150000 --json "$out/throughput.json" 2>&1 | tee "$out/throughput.log"
 status=$?
-[ "$status" -eq 124 ] && echo "throughput stage ran out of its 240 s"
+[ "$status" -eq 124 ] && echo "throughput stage ran out of its 270 s (what it measured is in throughput.json)"
 echo "results in $out"

@@ -33,13 +33,19 @@ def synchronize(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) -> dict[str, float]:
-    """Train ``seeds`` seeds together to ``samplings`` samplings each; rates over the part after warm-up,
-    without the final evaluation."""
+def training_rate(seeds: int, samplings: int, device: str = "cpu", untimed_rounds: int = 0,
+                  **overrides) -> dict[str, float]:
+    """Train ``seeds`` seeds together to ``samplings`` samplings each; rates over the part after the warm-up
+    and ``untimed_rounds`` rounds (where a compiled update pays its first compilation), without the final
+    evaluation."""
     cfg = dataclasses.replace(preset("l5-no-mixed"), **overrides)
     agents = [SIAC(ENV, cfg, seed=100 + s, device=device, eval_every=10**9, progress=False) for s in range(seeds)]
     group = SIACGroup(agents)
-    group.learn(cfg.warmup_steps)
+    timed_from = cfg.warmup_steps + untimed_rounds * cfg.round_steps
+    if timed_from >= samplings:
+        raise ValueError(f"--samplings {samplings} leaves nothing to time after {timed_from} untimed samplings")
+    group.learn(timed_from)
+    updates_before = sum(a.loop.updates for a in agents) / seeds
     explore_time = 0.0
     explore = group._explore
 
@@ -68,11 +74,12 @@ def training_rate(seeds: int, samplings: int, device: str = "cpu", **overrides) 
     group.learn(samplings)
     synchronize(device)
     wall = time.perf_counter() - start - eval_time
-    updates = sum(a.loop.updates for a in agents) / seeds
+    updates = sum(a.loop.updates for a in agents) / seeds - updates_before
     for agent in agents:
         agent.close()
-    timed_samplings = seeds * (samplings - cfg.warmup_steps)
-    return {"seeds": seeds, "samplings_per_seed": samplings, "samplings_per_s": timed_samplings / wall,
+    timed_samplings = seeds * (samplings - timed_from)
+    return {"seeds": seeds, "samplings_per_seed": samplings, "timed_from": timed_from,
+            "samplings_per_s": timed_samplings / wall,
             "acting_share": explore_time / wall, "wall_s": wall, "updates_per_seed": updates,
             "final_evaluation_s": eval_time}
 
@@ -150,10 +157,11 @@ def schedule_updates(samplings: int) -> int:
 
 def project(measured: dict[str, float], samplings: int) -> float:
     """Wall seconds for the same number of seeds to ``samplings`` each: the acting part scales with the
-    samplings, the update part with the updates the schedule asks for (it grows with the buffer)."""
+    samplings, the update part with the updates the schedule asks for (it grows with the buffer). One-time
+    costs (the warm-up, compilation in the untimed rounds) are left out."""
     acting = measured["wall_s"] * measured["acting_share"]
     updating = measured["wall_s"] - acting
-    measured_steps = measured["samplings_per_seed"] - preset("l5-no-mixed").warmup_steps
+    measured_steps = measured["samplings_per_seed"] - measured["timed_from"]
     return (acting * (samplings / measured_steps)
             + updating * schedule_updates(samplings) / max(measured["updates_per_seed"], 1))
 
@@ -172,6 +180,8 @@ def main() -> None:
     parser.add_argument("--compare-compile", type=int, default=None, metavar="SEEDS",
                         help="first time the vectorised update of SEEDS seeds eager and compiled, and train with the "
                              "faster")
+    parser.add_argument("--untimed-rounds", type=int, default=0,
+                        help="rounds after the warm-up left out of the timing (compilation happens in the first)")
     parser.add_argument("--acting-seeds", type=int, nargs="*", default=[], metavar="SEEDS",
                         help="first time one exploration step's policy for these seed counts, seed by seed and stacked")
     parser.add_argument("--acting-steps", type=int, default=2000, help="steps per --acting-seeds timing")
@@ -207,8 +217,8 @@ def main() -> None:
                   f"({row['one_by_one_s_per_step'] / row['stacked_s_per_step']:.2f}x)", flush=True)
     results = []
     for seeds in args.seeds:
-        row = training_rate(seeds, args.samplings, args.device, compile_update=args.compile_update,
-                            precision=args.precision)
+        row = training_rate(seeds, args.samplings, args.device, untimed_rounds=args.untimed_rounds,
+                            compile_update=args.compile_update, precision=args.precision)
         results.append(row)
         output["runs"] = results
         save()
