@@ -70,8 +70,7 @@ def soft_values(net: IntegratedNetwork, params: dict[str, torch.Tensor], obs: to
                 samples: int, generator: torch.Generator) -> torch.Tensor:
     """V*(s) = E_{a ~ pi*}[min_j Q*_j(s, a) - alpha log pi*(a|s)], by Monte Carlo over ``samples`` actions."""
     with torch.no_grad():
-        code = evaluate(net, params, "encode_state", obs)
-        mean, log_std = evaluate(net, params, "policy_from_code", code)
+        code, (mean, log_std) = evaluate(net, params, "code_and_policy", obs)
         total = torch.zeros(obs.shape[0], device=obs.device)
         for _ in range(samples):
             noise = torch.randn(mean.shape, generator=generator, device=obs.device)
@@ -114,8 +113,7 @@ class MixedExplorationHelper:
         for _ in range(s.fit_steps):
             obs = buffer.sample(s.fit_batch_size, generator).obs
             with torch.no_grad():
-                code = evaluate(net, best_params, "encode_state", obs)
-                target_mean, target_log_std = evaluate(net, best_params, "policy_from_code", code)
+                target_mean, target_log_std = evaluate(net, best_params, "policy", obs)
             mean, log_std = self.policy.distribution_params(obs)
             kl = gaussian_kl(mean, log_std, target_mean, target_log_std).mean()
             policy_opt.zero_grad(set_to_none=True)
@@ -137,8 +135,7 @@ class MixedExplorationHelper:
     @torch.no_grad()
     def kl_to(self, net: IntegratedNetwork, best_params: dict[str, torch.Tensor], obs: torch.Tensor) -> float:
         """Mean closed-form KL(helper || phi*) over ``obs``, in nats."""
-        code = evaluate(net, best_params, "encode_state", obs)
-        target_mean, target_log_std = evaluate(net, best_params, "policy_from_code", code)
+        target_mean, target_log_std = evaluate(net, best_params, "policy", obs)
         mean, log_std = self.policy.distribution_params(obs)
         return float(gaussian_kl(mean, log_std, target_mean, target_log_std).mean())
 
