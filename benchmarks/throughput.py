@@ -33,6 +33,19 @@ def synchronize(device: str) -> None:
         torch.cuda.synchronize()
 
 
+def timed(fn, seconds: dict[str, float], key: str):
+    """``fn`` that adds its wall time to ``seconds[key]`` on every call."""
+
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            seconds[key] += time.perf_counter() - start
+
+    return wrapper
+
+
 def training_rate(seeds: int, samplings: int, device: str = "cpu", untimed_rounds: int = 0,
                   **overrides) -> dict[str, float]:
     """Train ``seeds`` seeds together to ``samplings`` samplings each; rates over the part after the warm-up
@@ -46,42 +59,24 @@ def training_rate(seeds: int, samplings: int, device: str = "cpu", untimed_round
         raise ValueError(f"--samplings {samplings} leaves nothing to time after {timed_from} untimed samplings")
     group.learn(timed_from)
     updates_before = sum(a.loop.updates for a in agents) / seeds
-    explore_time = 0.0
-    explore = group._explore
-
-    def timed(*args):
-        nonlocal explore_time
-        start = time.perf_counter()
-        explore(*args)
-        explore_time += time.perf_counter() - start
-
-    group._explore = timed
+    seconds = {"explore": 0.0, "evaluate": 0.0}
+    group._explore = timed(group._explore, seconds, "explore")
     # Training ends with one evaluation per seed (100 episodes), which is not training throughput.
-    eval_time = 0.0
     for agent in agents:
-        evaluate = agent.evaluate
-
-        def timed_evaluate(*args, evaluate=evaluate):
-            nonlocal eval_time
-            start = time.perf_counter()
-            result = evaluate(*args)
-            eval_time += time.perf_counter() - start
-            return result
-
-        agent.evaluate = timed_evaluate
+        agent.evaluate = timed(agent.evaluate, seconds, "evaluate")
     synchronize(device)
     start = time.perf_counter()
     group.learn(samplings)
     synchronize(device)
-    wall = time.perf_counter() - start - eval_time
+    wall = time.perf_counter() - start - seconds["evaluate"]
     updates = sum(a.loop.updates for a in agents) / seeds - updates_before
     for agent in agents:
         agent.close()
     timed_samplings = seeds * (samplings - timed_from)
     return {"seeds": seeds, "samplings_per_seed": samplings, "timed_from": timed_from,
             "samplings_per_s": timed_samplings / wall,
-            "acting_share": explore_time / wall, "wall_s": wall, "updates_per_seed": updates,
-            "final_evaluation_s": eval_time}
+            "acting_share": seconds["explore"] / wall, "wall_s": wall, "updates_per_seed": updates,
+            "final_evaluation_s": seconds["evaluate"]}
 
 
 def acting_rates(seeds: int, steps: int, device: str = "cpu", compile: bool = False) -> dict[str, float]:

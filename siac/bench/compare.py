@@ -20,12 +20,11 @@ import numpy as np
 
 from siac.bench.metrics import (
     bootstrap_ci,
-    censored_sample_complexity,
     difference_ci,
     minimum_detectable_difference,
     permutation_p_value,
 )
-from siac.bench.summarize import load_run
+from siac.bench.summarize import arm_statistics, load_run
 from siac.core.plotting import plot_runs
 
 
@@ -74,14 +73,6 @@ def curve_mean(evaluations_csv: Path) -> float:
 
 def _complexity(value: int | None) -> str:
     return "—" if value is None else f"{value:,}"
-
-
-def arm_statistics(runs: list[dict]) -> dict[str, float]:
-    values = censored_sample_complexity([r["sample_complexity"] for r in runs], [r["total_env_steps"] for r in runs])
-    low, high = bootstrap_ci(values)
-    return {"values": values, "mean": float(values.mean()), "low": low, "high": high,
-            "std": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
-            "reached": sum(r["sample_complexity"] is not None for r in runs), "seeds": len(runs)}
 
 
 def comparison_report(arms: dict[str, list[dict]]) -> str:

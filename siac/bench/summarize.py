@@ -48,6 +48,16 @@ def load_run(path: Path) -> dict:
     return summary
 
 
+def arm_statistics(runs: list[dict]) -> dict:
+    """Sample complexity over the seeds of one arm (unreached seeds at their budget): per-seed values, mean,
+    95% bootstrap CI, std, and how many seeds reached the target."""
+    values = censored_sample_complexity([r["sample_complexity"] for r in runs], [r["total_env_steps"] for r in runs])
+    low, high = bootstrap_ci(values)
+    return {"values": values, "mean": float(values.mean()), "low": low, "high": high,
+            "std": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+            "reached": sum(r["sample_complexity"] is not None for r in runs), "seeds": len(runs)}
+
+
 def summary_table(runs: list[dict]) -> str:
     lines = ["| seed | samplings | sample complexity | last evaluation | best evaluation | wall time (h) |",
              "|---|---|---|---|---|---|"]
@@ -57,19 +67,16 @@ def summary_table(runs: list[dict]) -> str:
         lines.append(
             f"| {run['seed']} | {steps} | {'not reached' if sc is None else f'{sc:,}'} | "
             f"{run['final_mean_return']:.1f} | {run['best_mean_return']:.1f} | {run['wall_time_s'] / 3600:.2f} |")
-    reached = [r["sample_complexity"] for r in runs]
-    budgets = [r["total_env_steps"] for r in runs]
-    n_reached = sum(r is not None for r in reached)
+    n_reached = sum(r["sample_complexity"] is not None for r in runs)
     lines.append("")
     lines.append(f"target {runs[0]['target_return']}: reached by {n_reached} of {len(runs)} seeds.")
     if any(r.get("in_progress") for r in runs):
         lines.append("(statistics over seeds once every run has finished)")
     elif n_reached:
-        values = censored_sample_complexity(reached, budgets)
-        low, high = bootstrap_ci(values)
+        stats = arm_statistics(runs)
         lines.append(f"mean sample complexity (unreached seeds counted at their budget, a lower bound): "
-                     f"{values.mean():,.0f} (95% bootstrap CI over seeds {low:,.0f}–{high:,.0f}; "
-                     f"std {values.std(ddof=1) if len(values) > 1 else 0:,.0f})")
+                     f"{stats['mean']:,.0f} (95% bootstrap CI over seeds {stats['low']:,.0f}–{stats['high']:,.0f}; "
+                     f"std {stats['std']:,.0f})")
     return "\n".join(lines)
 
 
