@@ -1,10 +1,10 @@
 """Compare two arms of runs (e.g. L5 against ``l5-no-mixed``): sample complexity per arm with bootstrap
 confidence intervals, their difference, what the number of seeds can detect, the helper's usage, and one
-learning-curve figure with both arms.
+learning-curve figure with both arms (and, optionally, one panel per seed).
 
     python -m siac.bench.compare --arm L5 runs/ll/l5-s0 runs/ll/l5-s1 runs/ll/l5-s2 \\
         --arm l5-no-mixed runs/ll/l5-no-mixed-s0 runs/ll/l5-no-mixed-s1 runs/ll/l5-no-mixed-s2 \\
-        [--png curves.png] [--markdown comparison.md]
+        [--png curves.png] [--per-seed-png per-seed.png] [--markdown comparison.md]
 
 The first arm is compared against the second. Seeds that never reached the target count at their budget,
 so an arm's mean is a lower bound when some of its seeds failed.
@@ -25,7 +25,7 @@ from siac.bench.metrics import (
     permutation_p_value,
 )
 from siac.bench.summarize import arm_statistics, load_run
-from siac.core.plotting import plot_runs
+from siac.core.plotting import plot_paired_runs, plot_runs
 
 
 def helper_usage(progress_csv: Path) -> dict[str, float | int | None]:
@@ -152,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--arm", nargs="+", action="append", required=True, metavar=("NAME", "RUN_DIR"),
                         help="an arm's name and its run directories (give exactly two arms)")
     parser.add_argument("--png", type=Path, default=None, help="write both arms' learning curves (mean ± std)")
+    parser.add_argument("--per-seed-png", type=Path, default=None,
+                        help="write one panel per seed with both arms' curves of that seed")
     parser.add_argument("--markdown", type=Path, default=None, help="also write the report to this file")
     args = parser.parse_args(argv)
     if len(args.arm) != 2 or any(len(arm) < 2 for arm in args.arm):
@@ -171,6 +173,13 @@ def main(argv: list[str] | None = None) -> int:
         plot_runs({name: [r["path"] / "evaluations.csv" for r in runs] for name, runs in arms.items()}, args.png,
                   title=first["env_id"], target=first["target_return"])
         print(f"figure: {args.png}")
+    if args.per_seed_png:
+        first = next(iter(arms.values()))[0]
+        seeds = sorted({r["seed"] for runs in arms.values() for r in runs})
+        panels = {f"seed {seed}": {name: r["path"] / "evaluations.csv" for name, runs in arms.items()
+                                   for r in runs if r["seed"] == seed} for seed in seeds}
+        plot_paired_runs(panels, args.per_seed_png, title=first["env_id"], target=first["target_return"])
+        print(f"figure: {args.per_seed_png}")
     return 0
 
 

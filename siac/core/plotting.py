@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["EVALUATION_COLUMNS", "plot_learning_curve", "plot_runs", "read_evaluations"]
+__all__ = ["EVALUATION_COLUMNS", "plot_learning_curve", "plot_paired_runs", "plot_runs", "read_evaluations"]
 
 EVALUATION_COLUMNS: tuple[str, ...] = ("env_steps", "mean_return", "std_return", "n_episodes", "wall_time_s")
 _INT_COLUMNS = {"env_steps", "n_episodes"}
@@ -180,3 +180,63 @@ def plot_runs(runs: dict[str, list[Path]], out_png: Path, *, title: str, target:
         if target is not None:
             _mark_first_reach(ax, grid, mean, target, color, prefix=f"{label}: ")
     return _finish(fig, ax, out_png, title, target)
+
+
+def plot_paired_runs(
+    panels: dict[str, dict[str, Path]], out_png: Path, *, title: str, target: float | None = None
+) -> Path:
+    """Plot matched runs side by side: one panel per key (e.g. ``"seed 0"``), each with one curve per label.
+
+    ``panels`` maps a panel's title to ``{label: evaluation CSV}``. A label keeps its colour in every panel
+    and the panels share their axes, so a seed's runs under two configurations can be read against each
+    other. A star marks where each curve first reached ``target``.
+
+    Returns:
+        ``out_png``.
+
+    Raises:
+        ValueError: No panels, a panel without runs, or a CSV that is not an evaluation CSV or has no rows.
+    """
+    from matplotlib.figure import Figure
+
+    if not panels:
+        raise ValueError("plot_paired_runs needs at least one panel")
+    labels = list(dict.fromkeys(label for runs in panels.values() for label in runs))
+    colors = {label: f"C{k % 10}" for k, label in enumerate(labels)}
+    fig = Figure(figsize=(4.0 * len(panels) + 1.0, 4.2), dpi=120, layout="constrained")
+    axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
+    for ax, (panel, runs) in zip(axes, panels.items(), strict=True):
+        if not runs:
+            raise ValueError(f"panel {panel!r} has no runs")
+        for label, path in runs.items():
+            data = read_evaluations(path)
+            if data["env_steps"].size == 0:
+                raise ValueError(f"{path}: no evaluations to plot")
+            order = np.argsort(data["env_steps"], kind="stable")
+            steps, mean = data["env_steps"][order], data["mean_return"][order]
+            ax.plot(steps, mean, color=colors[label], label=label)
+            if target is not None:
+                reached = np.flatnonzero(mean >= target)
+                if reached.size:
+                    i = int(reached[0])
+                    ax.plot([steps[i]], [mean[i]], marker="*", markersize=12, color=colors[label],
+                            markeredgecolor="black", linestyle="none", zorder=5)
+        if target is not None:
+            ax.axhline(target, color="black", linestyle="--", linewidth=1.0)
+        ax.set_title(panel)
+        ax.set_xlabel(X_LABEL)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel(Y_LABEL)
+    handles, names = axes[0].get_legend_handles_labels()
+    for ax in axes[1:]:  # a label missing from the first panel still gets its legend entry
+        for h, n in zip(*ax.get_legend_handles_labels(), strict=True):
+            if n not in names:
+                handles.append(h)
+                names.append(n)
+    suffix = f"; stars: target {target:g} first reached" if target is not None else ""
+    fig.suptitle(title + suffix)
+    fig.legend(handles, names, loc="outside lower center", ncols=max(1, len(names)), fontsize="small")
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, format="png")
+    return out_png

@@ -100,7 +100,7 @@ def test_compare_two_arms(tmp_path, capsys):
         write_run(tmp_path / f"b{seed}", seed, 3000 if seed == 1 else None)
     args = ["--arm", "A", *(str(tmp_path / f"a{s}") for s in range(3)),
             "--arm", "B", *(str(tmp_path / f"b{s}") for s in range(3)), "--png", str(tmp_path / "c.png"),
-            "--markdown", str(tmp_path / "c.md")]
+            "--per-seed-png", str(tmp_path / "p.png"), "--markdown", str(tmp_path / "c.md")]
     assert main(args) == 0
     out = capsys.readouterr().out
     # A: 1000, 2000, 4000 (censored) -> 2333; B: 4000, 3000, 4000 -> 3667
@@ -111,6 +111,7 @@ def test_compare_two_arms(tmp_path, capsys):
     assert "| A | 0 | 3 | 1 | 1 | 1 | 1 | 300 | 100 of 400 (25.0 %) |" in out
     # every run's evaluations are -900 and -300 (mean -600), its summary's last evaluation -300
     assert "| A | -600.0 (-600.0 to -600.0) | -300.0 (-300.0 to -300.0) |" in out
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.md").read_text().strip() == out.split(
         "\nfigure:")[0].strip()
 

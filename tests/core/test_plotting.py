@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from siac.core.plotting import EVALUATION_COLUMNS, plot_learning_curve, plot_runs, read_evaluations
+from siac.core.plotting import (
+    EVALUATION_COLUMNS,
+    plot_learning_curve,
+    plot_paired_runs,
+    plot_runs,
+    read_evaluations,
+)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -87,3 +93,22 @@ def test_plot_runs_errors(tmp_path):
     b = write_csv(tmp_path / "b.csv", [20, 30], [0.0, 1.0])
     with pytest.raises(ValueError, match="no environment steps in common"):
         plot_runs({"SIAC": [a, b]}, tmp_path / "x.png", title="t")
+
+
+def test_plot_paired_runs(tmp_path):
+    a = write_csv(tmp_path / "a.csv", [0, 1000, 2000], [-500.0, 100.0, 250.0])
+    b = write_csv(tmp_path / "b.csv", [0, 1000, 2000, 3000], [-400.0, -100.0, 50.0, 210.0])
+    c = write_csv(tmp_path / "c.csv", [0, 1500], [-300.0, -200.0])
+    out = plot_paired_runs({"seed 0": {"L5": a, "no mixed": b}, "seed 1": {"no mixed": c}},
+                           tmp_path / "paired.png", title="pairs", target=200.0)
+    assert_png(out)
+
+
+def test_plot_paired_runs_errors(tmp_path):
+    with pytest.raises(ValueError, match="at least one panel"):
+        plot_paired_runs({}, tmp_path / "x.png", title="t")
+    with pytest.raises(ValueError, match="no runs"):
+        plot_paired_runs({"seed 0": {}}, tmp_path / "x.png", title="t")
+    empty = write_csv(tmp_path / "e.csv", [], [])
+    with pytest.raises(ValueError, match="no evaluations"):
+        plot_paired_runs({"seed 0": {"L5": empty}}, tmp_path / "x.png", title="t")
