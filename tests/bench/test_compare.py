@@ -108,6 +108,7 @@ def test_compare_two_arms(tmp_path, capsys):
     assert "A − B: -1,333 samplings (-36 % of B's mean)" in out
     # |sum of A's three - 9000| >= 2000 for 8 of the 20 splits of the pooled six
     assert "permutation p = 0.40" in out and "80 % power" in out
+    assert "the smallest it can be with 3 against 3 seeds is 0.10" in out
     assert "| A | 0 | 3 | 1 | 1 | 1 | 1 | 300 | 100 of 400 (25.0 %) |" in out
     # every run's evaluations are -900 and -300 (mean -600), its summary's last evaluation -300
     assert "| A | -600.0 (-600.0 to -600.0) | -300.0 (-300.0 to -300.0) |" in out
