@@ -74,7 +74,8 @@ def summary_table(runs: list[dict]) -> str:
         lines.append("(statistics over seeds once every run has finished)")
     elif n_reached:
         stats = arm_statistics(runs)
-        lines.append(f"mean sample complexity (unreached seeds counted at their budget, a lower bound): "
+        censored = " (unreached seeds counted at their budget, a lower bound)" if n_reached < len(runs) else ""
+        lines.append(f"mean sample complexity{censored}: "
                      f"{stats['mean']:,.0f} (95% bootstrap CI over seeds {stats['low']:,.0f}–{stats['high']:,.0f}; "
                      f"std {stats['std']:,.0f})")
     return "\n".join(lines)

@@ -37,7 +37,11 @@ def test_summarize_runs(tmp_path, capsys):
     assert main([str(tmp_path / "s0"), str(tmp_path / "s1"), "--png", str(tmp_path / "c.png")]) == 0
     out = capsys.readouterr().out
     assert "reached by 1 of 2 seeds" in out and "not reached" in out and "3,000" in out
+    assert "a lower bound): 3,000" in out  # seed 1 counted at its budget of 4,000
     assert (tmp_path / "c.png").stat().st_size > 1000
+    assert main([str(tmp_path / "s0")]) == 0
+    out = capsys.readouterr().out
+    assert "mean sample complexity: 2,000" in out and "lower bound" not in out
 
 
 def test_summarize_a_run_in_progress(tmp_path, capsys):
