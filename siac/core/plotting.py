@@ -86,9 +86,10 @@ def _finish(fig: Figure, ax: Axes, out_png: Path, title: str, target: float | No
 
 
 def _mark_first_reach(
-    ax: Axes, steps: np.ndarray, mean: np.ndarray, target: float, color: str, prefix: str = ""
+    ax: Axes, steps: np.ndarray, mean: np.ndarray, target: float, color: str, prefix: str | None = ""
 ) -> None:
-    """Mark the first point where ``mean`` reaches ``target``, if any."""
+    """Mark the first point where ``mean`` reaches ``target``, if any; ``prefix=None`` leaves it out of the
+    legend."""
     reached = np.flatnonzero(mean >= target)
     if reached.size == 0:
         return
@@ -101,7 +102,7 @@ def _mark_first_reach(
         color=color,
         markeredgecolor="black",
         linestyle="none",
-        label=f"{prefix}target first reached at {int(steps[i]):,}",
+        label=None if prefix is None else f"{prefix}target first reached at {int(steps[i]):,}",
         zorder=5,
     )
 
@@ -216,11 +217,7 @@ def plot_paired_runs(
             steps, mean = data["env_steps"][order], data["mean_return"][order]
             ax.plot(steps, mean, color=colors[label], label=label)
             if target is not None:
-                reached = np.flatnonzero(mean >= target)
-                if reached.size:
-                    i = int(reached[0])
-                    ax.plot([steps[i]], [mean[i]], marker="*", markersize=12, color=colors[label],
-                            markeredgecolor="black", linestyle="none", zorder=5)
+                _mark_first_reach(ax, steps, mean, target, colors[label], prefix=None)
         if target is not None:
             ax.axhline(target, color="black", linestyle="--", linewidth=1.0)
         ax.set_title(panel)
