@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from siac.bench.metrics import (
+    FEW_SEEDS,
     bootstrap_ci,
     difference_ci,
     minimum_detectable_difference,
@@ -27,9 +28,6 @@ from siac.bench.metrics import (
 )
 from siac.bench.summarize import arm_statistics, load_run
 from siac.core.plotting import plot_paired_runs, plot_runs
-
-FEW_SEEDS = 10
-"""Below this many seeds per arm the report warns that its bootstrap intervals undercover."""
 
 
 def helper_usage(progress_csv: Path) -> dict[str, float | int | None]:
@@ -121,7 +119,6 @@ def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict]) -> list[
               f"{permutation_p_value(a['values'], b['values']):.2f}."]
     n = min(a["seeds"], b["seeds"])
     if n < FEW_SEEDS:
-        # A percentile bootstrap resamples only the few observed values, so its intervals undercover.
         smallest_p = min(1.0, 2 / math.comb(a["seeds"] + b["seeds"], a["seeds"]))
         lines.append(f"With fewer than {FEW_SEEDS} seeds per arm the bootstrap intervals in this report are too "
                      f"narrow; the permutation p-value is exact (the smallest it can be with {a['seeds']} against "

@@ -8,6 +8,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+FEW_SEEDS = 10
+"""Below this many seeds a percentile bootstrap interval over seeds undercovers: resampling a handful of
+observed values cannot produce the spread of the population, so reports say so next to such intervals."""
+
 
 def bootstrap_ci(values: Sequence[float], *, confidence: float = 0.95, resamples: int = 10_000,
                  seed: int = 0) -> tuple[float, float]:

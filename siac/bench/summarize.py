@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from siac.bench.metrics import bootstrap_ci, censored_sample_complexity
+from siac.bench.metrics import FEW_SEEDS, bootstrap_ci, censored_sample_complexity
 from siac.core.plotting import plot_runs
 
 
@@ -78,6 +78,8 @@ def summary_table(runs: list[dict]) -> str:
         lines.append(f"mean sample complexity{censored}: "
                      f"{stats['mean']:,.0f} (95% bootstrap CI over seeds {stats['low']:,.0f}–{stats['high']:,.0f}; "
                      f"std {stats['std']:,.0f})")
+        if len(runs) < FEW_SEEDS:
+            lines.append(f"(with fewer than {FEW_SEEDS} seeds the bootstrap interval is too narrow)")
     return "\n".join(lines)
 
 

@@ -42,6 +42,7 @@ def test_summarize_runs(tmp_path, capsys):
     assert main([str(tmp_path / "s0")]) == 0
     out = capsys.readouterr().out
     assert "mean sample complexity: 2,000" in out and "lower bound" not in out
+    assert "with fewer than 10 seeds the bootstrap interval is too narrow" in out
 
 
 def test_summarize_a_run_in_progress(tmp_path, capsys):
