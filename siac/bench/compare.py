@@ -175,13 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     print(report)
     if args.markdown:
         args.markdown.write_text(report + "\n")
+    first = next(iter(arms.values()))[0]
     if args.png:
-        first = next(iter(arms.values()))[0]
         plot_runs({name: [r["path"] / "evaluations.csv" for r in runs] for name, runs in arms.items()}, args.png,
                   title=first["env_id"], target=first["target_return"])
         print(f"figure: {args.png}")
     if args.per_seed_png:
-        first = next(iter(arms.values()))[0]
         seeds = sorted({r["seed"] for runs in arms.values() for r in runs})
         panels = {f"seed {seed}": {name: r["path"] / "evaluations.csv" for name, runs in arms.items()
                                    for r in runs if r["seed"] == seed} for seed in seeds}

@@ -135,16 +135,21 @@ def plot_learning_curve(
     return _finish(fig, ax, out_png, title, target)
 
 
+def _read_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """One run's (env_steps, mean_return), in step order; an error if it has no evaluations."""
+    data = read_evaluations(path)
+    if data["env_steps"].size == 0:
+        raise ValueError(f"{path}: no evaluations to plot")
+    order = np.argsort(data["env_steps"], kind="stable")
+    return data["env_steps"][order], data["mean_return"][order]
+
+
 def _group_curve(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and std across runs on the union of their steps, up to the shortest run."""
     curves = []
     for p in paths:
-        data = read_evaluations(p)
-        order = np.argsort(data["env_steps"], kind="stable")
-        steps, mean = data["env_steps"][order].astype(np.float64), data["mean_return"][order]
-        if steps.size == 0:
-            raise ValueError(f"{p}: no evaluations to plot")
-        curves.append((steps, mean))
+        steps, mean = _read_curve(p)
+        curves.append((steps.astype(np.float64), mean))
     lo = max(s[0] for s, _ in curves)
     hi = min(s[-1] for s, _ in curves)
     grid = np.unique(np.concatenate([s for s, _ in curves]))
@@ -210,11 +215,7 @@ def plot_paired_runs(
         if not runs:
             raise ValueError(f"panel {panel!r} has no runs")
         for label, path in runs.items():
-            data = read_evaluations(path)
-            if data["env_steps"].size == 0:
-                raise ValueError(f"{path}: no evaluations to plot")
-            order = np.argsort(data["env_steps"], kind="stable")
-            steps, mean = data["env_steps"][order], data["mean_return"][order]
+            steps, mean = _read_curve(path)
             ax.plot(steps, mean, color=colors[label], label=label)
             if target is not None:
                 _mark_first_reach(ax, steps, mean, target, colors[label], prefix=None)
