@@ -2,7 +2,8 @@
 # The contribution of mixed exploration: L5 against l5-no-mixed on LunarLanderContinuous, seeds 0-2 each
 # (300,000 samplings, two runs at a time), then the comparison: sample complexity to 200 per arm with
 # bootstrap confidence intervals, their difference, the detectable difference, the helper's usage, and
-# both arms' learning curves (mean ± std, and one panel per seed). Unfinished runs resume; finished ones are only read.
+# both arms' learning curves (mean ± std, and one panel per seed). Unfinished runs resume; finished ones are
+# only read.
 #
 #   bash benchmarks/mixed_exploration.sh            (about 15 core-hours on a 2-core machine)
 set -euo pipefail

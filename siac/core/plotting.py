@@ -79,6 +79,10 @@ def _finish(fig: Figure, ax: Axes, out_png: Path, title: str, target: float | No
         fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize="small")
     else:
         ax.legend(loc="best")
+    return _save(fig, out_png)
+
+
+def _save(fig: Figure, out_png: Path) -> Path:
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, format="png")
@@ -211,12 +215,14 @@ def plot_paired_runs(
     colors = {label: f"C{k % 10}" for k, label in enumerate(labels)}
     fig = Figure(figsize=(4.0 * len(panels) + 1.0, 4.2), dpi=120, layout="constrained")
     axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
+    legend = {}  # label -> its first line, so a label missing from some panels still gets one entry
     for ax, (panel, runs) in zip(axes, panels.items(), strict=True):
         if not runs:
             raise ValueError(f"panel {panel!r} has no runs")
         for label, path in runs.items():
             steps, mean = _read_curve(path)
-            ax.plot(steps, mean, color=colors[label], label=label)
+            (line,) = ax.plot(steps, mean, color=colors[label], label=label)
+            legend.setdefault(label, line)
             if target is not None:
                 _mark_first_reach(ax, steps, mean, target, colors[label], prefix=None)
         if target is not None:
@@ -225,16 +231,8 @@ def plot_paired_runs(
         ax.set_xlabel(X_LABEL)
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel(Y_LABEL)
-    handles, names = axes[0].get_legend_handles_labels()
-    for ax in axes[1:]:  # a label missing from the first panel still gets its legend entry
-        for h, n in zip(*ax.get_legend_handles_labels(), strict=True):
-            if n not in names:
-                handles.append(h)
-                names.append(n)
     suffix = f"; stars: target {target:g} first reached" if target is not None else ""
     fig.suptitle(title + suffix)
-    fig.legend(handles, names, loc="outside lower center", ncols=max(1, len(names)), fontsize="small")
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, format="png")
-    return out_png
+    fig.legend(list(legend.values()), list(legend), loc="outside lower center", ncols=len(legend),
+               fontsize="small")
+    return _save(fig, out_png)
