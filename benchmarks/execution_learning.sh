@@ -5,7 +5,7 @@
 # Compilation alone reorders float32 arithmetic only (tests/algos/test_siac_execution.py), so bf16 is what
 # can change learning. Unfinished runs resume.
 #
-#   bash benchmarks/execution_learning.sh          (about 2.5 h on a 2-core machine)
+#   bash benchmarks/execution_learning.sh          (about 2.2 h on a 2-core machine)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . .venv/bin/activate
@@ -19,4 +19,4 @@ OMP_NUM_THREADS=1 siac train "${common[@]}" --precision bf16 --compile-update --
 wait
 python -m siac.bench.compare --arm "bf16 + compile" "$runs"/bf16-compiled/seed{100,101} \
   --arm "fp32 eager" "$runs"/fp32/seed{100,101} --png "$runs/execution-learning.png" \
-  --markdown "$runs/execution-learning.md"
+  --per-seed-png "$runs/execution-learning-per-seed.png" --markdown "$runs/execution-learning.md"

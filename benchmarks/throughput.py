@@ -217,8 +217,8 @@ def main() -> None:
         results.append(row)
         output["runs"] = results
         save()
-        scale = f", {row['samplings_per_s'] / results[0]['samplings_per_s']:.2f}x one seed" if seeds > 1 and \
-            results[0]["seeds"] == 1 else ""
+        single = next((r for r in results if r["seeds"] == 1), None)  # gpu.sh times 32 seeds before one
+        scale = f", {row['samplings_per_s'] / single['samplings_per_s']:.2f}x one seed" if seeds > 1 and single else ""
         print(f"{seeds} seed(s) on {args.device}: {row['samplings_per_s']:.1f} samplings/s in all{scale}; acting "
               f"{100 * row['acting_share']:.1f}% of wall time ({row['wall_s']:.1f} s)", flush=True)
     if args.project:

@@ -92,10 +92,10 @@ def comparison_report(arms: dict[str, list[dict]]) -> str:
     lines += ["", "Evaluated return (mean over each run's evaluations, i.e. the area under its learning curve per "
               "sampling, and the last evaluation), mean over seeds with a 95% bootstrap CI:", "",
               "| arm | mean over evaluations | last evaluation |", "|---|---|---|"]
+    curves = {name: [curve_mean(r["path"] / "evaluations.csv") for r in runs] for name, runs in arms.items()}
     for name, runs in arms.items():
         cells = []
-        curves = [curve_mean(r["path"] / "evaluations.csv") for r in runs]
-        for values in (curves, [r["final_mean_return"] for r in runs]):
+        for values in (curves[name], [r["final_mean_return"] for r in runs]):
             low, high = bootstrap_ci(values)
             cells.append(f"{np.mean(values):.1f} ({low:.1f} to {high:.1f})")
         lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
@@ -105,30 +105,48 @@ def comparison_report(arms: dict[str, list[dict]]) -> str:
         lines.append(f"{len(pending)} run(s) still in progress have not reached the target yet, so the means above are "
                      "only lower bounds; the comparison waits for them.")
     else:
-        lines += _difference_lines(name_a, name_b, stats)
+        lines += _difference_lines(name_a, name_b, stats, curves)
     lines += _usage_lines(arms)
     return "\n".join(lines)
 
 
-def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict]) -> list[str]:
+def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict], curves: dict[str, list[float]]) -> list[str]:
+    """The first arm against the second: in sample complexity where some seed reached the target (where none
+    did, every value is its budget and the difference says nothing), and always in the mean over evaluations."""
     a, b = stats[name_a], stats[name_b]
-    diff = a["mean"] - b["mean"]
-    low, high = difference_ci(a["values"], b["values"])
-    lines = ["", f"{name_a} − {name_b}: {diff:+,.0f} samplings ({100 * diff / b['mean']:+.0f} % of {name_b}'s mean); "
-              f"95% bootstrap CI {low:+,.0f} to {high:+,.0f}; exact two-sided permutation p = "
-              f"{permutation_p_value(a['values'], b['values']):.2f}."]
+    lines = [""]
+    any_reached = a["reached"] + b["reached"] > 0
+    if any_reached:
+        diff = a["mean"] - b["mean"]
+        low, high = difference_ci(a["values"], b["values"])
+        lines.append(f"{name_a} − {name_b}: {diff:+,.0f} samplings ({100 * diff / b['mean']:+.0f} % of {name_b}'s "
+                     f"mean); 95% bootstrap CI {low:+,.0f} to {high:+,.0f}; exact two-sided permutation p = "
+                     f"{permutation_p_value(a['values'], b['values']):.2f}.")
+    else:
+        lines.append("No seed of either arm reached the target, so sample complexity cannot tell the arms apart "
+                     "(every seed counts at its budget); the evaluated returns can.")
+    ca, cb = curves[name_a], curves[name_b]
+    low, high = difference_ci(ca, cb)
+    lines.append(f"{name_a} − {name_b}, mean over evaluations: {np.mean(ca) - np.mean(cb):+.1f}; 95% bootstrap CI "
+                 f"{low:+.1f} to {high:+.1f}; exact two-sided permutation p = {permutation_p_value(ca, cb):.2f}.")
     n = min(a["seeds"], b["seeds"])
     if n < FEW_SEEDS:
         smallest_p = min(1.0, 2 / math.comb(a["seeds"] + b["seeds"], a["seeds"]))
         lines.append(f"With fewer than {FEW_SEEDS} seeds per arm the bootstrap intervals in this report are too "
-                     f"narrow; the permutation p-value is exact (the smallest it can be with {a['seeds']} against "
-                     f"{b['seeds']} seeds is {smallest_p:.2f}).")
-    if n >= 2:
-        pooled = float(np.sqrt((a["std"] ** 2 + b["std"] ** 2) / 2))
+                     f"narrow; the permutation p-values are exact (the smallest they can be with {a['seeds']} "
+                     f"against {b['seeds']} seeds is {smallest_p:.2f}).")
+    if n < 2:
+        return lines
+    pooled = float(np.sqrt((a["std"] ** 2 + b["std"] ** 2) / 2))
+    if any_reached and pooled > 0:
         mdd = minimum_detectable_difference(pooled, n)
         lines.append(f"With {n} seeds per arm and the pooled per-seed std of {pooled:,.0f}, a two-sided t-test at 5 % "
                      f"detects a true difference of {mdd:,.0f} samplings ({100 * mdd / b['mean']:.0f} % of "
                      f"{name_b}'s mean) with 80 % power; smaller differences are not resolved.")
+    pooled = float(np.sqrt((np.var(ca, ddof=1) + np.var(cb, ddof=1)) / 2))
+    if pooled > 0:
+        lines.append(f"In the mean over evaluations (pooled per-seed std {pooled:.1f}) the same test detects a true "
+                     f"difference of {minimum_detectable_difference(pooled, n):.1f}.")
     return lines
 
 

@@ -67,11 +67,26 @@ def _new_figure() -> tuple[Figure, Axes]:
     return fig, fig.add_subplot()
 
 
+def _samplings_label(value: float, _position: object = None) -> str:
+    """A tick label short enough that six of them fit a narrow panel: 150000 -> 150k, 1500000 -> 1.5M."""
+    for scale, suffix in ((1e6, "M"), (1e3, "k")):
+        if abs(value) >= scale:
+            return f"{value / scale:g}{suffix}"
+    return f"{value:g}"
+
+
+def _label_samplings_axis(ax: Axes) -> None:
+    from matplotlib.ticker import FuncFormatter
+
+    ax.set_xlabel(X_LABEL)
+    ax.xaxis.set_major_formatter(FuncFormatter(_samplings_label))
+
+
 def _finish(fig: Figure, ax: Axes, out_png: Path, title: str, target: float | None) -> Path:
     if target is not None:
         ax.axhline(target, color="black", linestyle="--", linewidth=1.0, label=f"target {target:g}")
     ax.set_title(title)
-    ax.set_xlabel(X_LABEL)
+    _label_samplings_axis(ax)
     ax.set_ylabel(Y_LABEL)
     ax.grid(True, alpha=0.3)
     handles, labels = ax.get_legend_handles_labels()
@@ -91,12 +106,12 @@ def _save(fig: Figure, out_png: Path) -> Path:
 
 def _mark_first_reach(
     ax: Axes, steps: np.ndarray, mean: np.ndarray, target: float, color: str, prefix: str | None = ""
-) -> None:
-    """Mark the first point where ``mean`` reaches ``target``, if any; ``prefix=None`` leaves it out of the
-    legend."""
+) -> bool:
+    """Mark the first point where ``mean`` reaches ``target``, if any, and say whether there was one;
+    ``prefix=None`` leaves the mark out of the legend."""
     reached = np.flatnonzero(mean >= target)
     if reached.size == 0:
-        return
+        return False
     i = int(reached[0])
     ax.plot(
         [steps[i]],
@@ -109,6 +124,7 @@ def _mark_first_reach(
         label=None if prefix is None else f"{prefix}target first reached at {int(steps[i]):,}",
         zorder=5,
     )
+    return True
 
 
 def plot_learning_curve(
@@ -216,6 +232,7 @@ def plot_paired_runs(
     fig = Figure(figsize=(4.0 * len(panels) + 1.0, 4.2), dpi=120, layout="constrained")
     axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
     legend = {}  # label -> its first line, so a label missing from some panels still gets one entry
+    starred = False
     for ax, (panel, runs) in zip(axes, panels.items(), strict=True):
         if not runs:
             raise ValueError(f"panel {panel!r} has no runs")
@@ -224,14 +241,14 @@ def plot_paired_runs(
             (line,) = ax.plot(steps, mean, color=colors[label], label=label)
             legend.setdefault(label, line)
             if target is not None:
-                _mark_first_reach(ax, steps, mean, target, colors[label], prefix=None)
+                starred |= _mark_first_reach(ax, steps, mean, target, colors[label], prefix=None)
         if target is not None:
             ax.axhline(target, color="black", linestyle="--", linewidth=1.0)
         ax.set_title(panel)
-        ax.set_xlabel(X_LABEL)
+        _label_samplings_axis(ax)
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel(Y_LABEL)
-    suffix = f"; stars: target {target:g} first reached" if target is not None else ""
+    suffix = f"; stars: target {target:g} first reached" if starred else ""
     fig.suptitle(title + suffix)
     fig.legend(list(legend.values()), list(legend), loc="outside lower center", ncols=len(legend),
                fontsize="small")

@@ -53,13 +53,13 @@ def test_difference_ci_of_constant_arms_is_their_difference_and_brackets_it_othe
     assert low < a.mean() - b.mean() < high and low > 0
 
 
-def write_run(path, seed, sc, budget=4000, helper_rounds=None):
+def write_run(path, seed, sc, budget=4000, helper_rounds=None, returns=(-900, -300)):
     path.mkdir(parents=True)
     (path / "summary.json").write_text(json.dumps({
         "env_id": "Pendulum-v1", "algo": "siac", "seed": seed, "target_return": -400.0, "sample_complexity": sc,
         "total_env_steps": budget, "final_mean_return": -300.0, "best_mean_return": -250.0, "wall_time_s": 60.0}))
     (path / "evaluations.csv").write_text(
-        "env_steps,mean_return,std_return,n_episodes,wall_time_s\n1000,-900,10,5,1\n4000,-300,10,5,3\n")
+        f"env_steps,mean_return,std_return,n_episodes,wall_time_s\n1000,{returns[0]},10,5,1\n4000,{returns[1]},10,5,3\n")
     if helper_rounds is not None:
         lines = ["env_steps,exploration_reward,best_exploration_reward,helper_enabled,helper_round_samples,"
                  "helper_samples"]
@@ -108,13 +108,30 @@ def test_compare_two_arms(tmp_path, capsys):
     assert "A − B: -1,333 samplings (-36 % of B's mean)" in out
     # |sum of A's three - 9000| >= 2000 for 8 of the 20 splits of the pooled six
     assert "permutation p = 0.40" in out and "80 % power" in out
-    assert "the smallest it can be with 3 against 3 seeds is 0.10" in out
+    assert "the smallest they can be with 3 against 3 seeds is 0.10" in out
+    # equal curves: a difference of 0 in the mean over evaluations, and no detectable difference to speak of
+    assert "A − B, mean over evaluations: +0.0;" in out and "In the mean over evaluations" not in out
     assert "| A | 0 | 3 | 1 | 1 | 1 | 1 | 300 | 100 of 400 (25.0 %) |" in out
     # every run's evaluations are -900 and -300 (mean -600), its summary's last evaluation -300
     assert "| A | -600.0 (-600.0 to -600.0) | -300.0 (-300.0 to -300.0) |" in out
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "c.png").stat().st_size > 1000 and (tmp_path / "c.md").read_text().strip() == out.split(
         "\nfigure:")[0].strip()
+
+
+def test_compare_of_arms_that_never_reached_the_target_compares_their_returns(tmp_path, capsys):
+    for seed in (0, 1):
+        write_run(tmp_path / f"a{seed}", seed, None, returns=(-900, -300 + 100 * seed))  # curve means -600, -550
+        write_run(tmp_path / f"b{seed}", seed, None, returns=(-900, -700 - 100 * seed))  # -800, -850
+    assert main(["--arm", "A", str(tmp_path / "a0"), str(tmp_path / "a1"),
+                 "--arm", "B", str(tmp_path / "b0"), str(tmp_path / "b1")]) == 0
+    out = capsys.readouterr().out
+    assert "No seed of either arm reached the target" in out
+    assert "samplings (" not in out and "pooled per-seed std of" not in out  # a budget-only difference is no result
+    # -575 - (-825) = +250; the observed split and its mirror are the only ones that extreme: 2 of 6
+    assert "A − B, mean over evaluations: +250.0;" in out and "permutation p = 0.33." in out
+    # pooled std of the curve means: sqrt((1250 + 1250) / 2) = 35.4
+    assert "(pooled per-seed std 35.4)" in out
 
 
 def test_compare_waits_for_runs_in_progress(tmp_path, capsys):

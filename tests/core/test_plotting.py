@@ -9,6 +9,7 @@ import pytest
 
 from siac.core.plotting import (
     EVALUATION_COLUMNS,
+    _samplings_label,
     plot_learning_curve,
     plot_paired_runs,
     plot_runs,
@@ -112,3 +113,9 @@ def test_plot_paired_runs_errors(tmp_path):
     empty = write_csv(tmp_path / "e.csv", [], [])
     with pytest.raises(ValueError, match="no evaluations"):
         plot_paired_runs({"seed 0": {"L5": empty}}, tmp_path / "x.png", title="t")
+
+
+@pytest.mark.parametrize(("value", "label"), [(0, "0"), (500, "500"), (20_000, "20k"), (150_000, "150k"),
+                                              (1_500_000, "1.5M"), (-40_000, "-40k")])
+def test_samplings_tick_labels_are_short(value, label):
+    assert _samplings_label(value) == label
