@@ -9,7 +9,9 @@
 #
 #   bash benchmarks/gpu.sh [RESULTS_DIR]        (default benchmarks/results/gpu)
 #
-# Needs a Python environment with a CUDA build of PyTorch and this project installed (pip install -e .[dev]).
+# Needs a Python environment with a CUDA build of PyTorch and this project's dependencies (pip install -e .[dev]
+# installs both; where a CUDA PyTorch is already installed and the project is not, the checkout is put on
+# PYTHONPATH and only the missing packages are named).
 # Each stage has its own time limit, so the script ends in time even where a stage is slow; a stage that
 # runs out says so.
 set -uo pipefail
@@ -18,6 +20,13 @@ out=${1:-benchmarks/results/gpu}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 [ -f .venv/bin/activate ] && . .venv/bin/activate
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
+missing=$(python -c "
+import importlib.util
+modules = {'torch': 'torch', 'numpy': 'numpy', 'gymnasium': 'gymnasium', 'Box2D': 'box2d', 'yaml': 'pyyaml',
+           'tyro': 'tyro', 'matplotlib': 'matplotlib', 'tqdm': 'tqdm', 'pytest': 'pytest'}
+print(' '.join(package for module, package in modules.items() if importlib.util.find_spec(module) is None))")
+[ -n "$missing" ] && { echo "missing Python packages: $missing (pip install -e .[dev] installs them)"; exit 2; }
 python -c "import torch, sys; sys.exit(0 if torch.cuda.is_available() else 1)" || {
   echo "no CUDA GPU is visible to PyTorch $(python -c 'import torch; print(torch.__version__)')"; exit 2; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
