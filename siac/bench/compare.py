@@ -138,15 +138,19 @@ def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict], curves: 
     if n < 2:
         return lines
     pooled = float(np.sqrt((a["std"] ** 2 + b["std"] ** 2) / 2))
-    if any_reached and pooled > 0:
+    censored = a["seeds"] - a["reached"] + b["seeds"] - b["reached"]
+    if any_reached and censored:
+        lines.append(f"No detectable difference in sample complexity is given: {censored} seed(s) count at their "
+                     "budget, so the spread of the values is not the task's.")
+    elif any_reached and pooled > 0:
         mdd = minimum_detectable_difference(pooled, n)
         lines.append(f"With {n} seeds per arm and the pooled per-seed std of {pooled:,.0f}, a two-sided t-test at 5 % "
                      f"detects a true difference of {mdd:,.0f} samplings ({100 * mdd / b['mean']:.0f} % of "
                      f"{name_b}'s mean) with 80 % power; smaller differences are not resolved.")
     pooled = float(np.sqrt((np.var(ca, ddof=1) + np.var(cb, ddof=1)) / 2))
     if pooled > 0:
-        lines.append(f"In the mean over evaluations (pooled per-seed std {pooled:.1f}) the same test detects a true "
-                     f"difference of {minimum_detectable_difference(pooled, n):.1f}.")
+        lines.append(f"In the mean over evaluations (pooled per-seed std {pooled:.1f}), a two-sided t-test at 5 % "
+                     f"detects a true difference of {minimum_detectable_difference(pooled, n):.1f} with 80 % power.")
     return lines
 
 

@@ -107,7 +107,8 @@ def test_compare_two_arms(tmp_path, capsys):
     assert "| A | 3 | 2 | 0: 1,000, 1: 2,000, 2: — | 2,333 |" in out
     assert "A − B: -1,333 samplings (-36 % of B's mean)" in out
     # |sum of A's three - 9000| >= 2000 for 8 of the 20 splits of the pooled six
-    assert "permutation p = 0.40" in out and "80 % power" in out
+    assert "permutation p = 0.40" in out and "80 % power" not in out
+    assert "3 seed(s) count at their budget" in out  # one of A, two of B
     assert "the smallest they can be with 3 against 3 seeds is 0.10" in out
     # equal curves: a difference of 0 in the mean over evaluations, and no detectable difference to speak of
     assert "A − B, mean over evaluations: +0.0;" in out and "In the mean over evaluations" not in out
@@ -132,6 +133,19 @@ def test_compare_of_arms_that_never_reached_the_target_compares_their_returns(tm
     assert "A − B, mean over evaluations: +250.0;" in out and "permutation p = 0.33." in out
     # pooled std of the curve means: sqrt((1250 + 1250) / 2) = 35.4
     assert "(pooled per-seed std 35.4)" in out
+
+
+def test_compare_gives_the_detectable_difference_when_every_seed_reached_the_target(tmp_path, capsys):
+    for seed, (a, b) in enumerate(((1000, 3000), (2000, 4000))):
+        write_run(tmp_path / f"a{seed}", seed, a)
+        write_run(tmp_path / f"b{seed}", seed, b)
+    assert main(["--arm", "A", str(tmp_path / "a0"), str(tmp_path / "a1"),
+                 "--arm", "B", str(tmp_path / "b0"), str(tmp_path / "b1")]) == 0
+    out = capsys.readouterr().out
+    # both arms' std is 707.1, so is the pooled one
+    mdd = minimum_detectable_difference(float(np.std([1000, 2000], ddof=1)), 2)
+    assert f"pooled per-seed std of 707, a two-sided t-test at 5 % detects a true difference of {mdd:,.0f}" in out
+    assert "count at their budget, so" not in out
 
 
 def test_compare_waits_for_runs_in_progress(tmp_path, capsys):
