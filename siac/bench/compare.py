@@ -147,10 +147,11 @@ def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict], curves: 
         lines.append(f"With {n} seeds per arm and the pooled per-seed std of {pooled:,.0f}, a two-sided t-test at 5 % "
                      f"detects a true difference of {mdd:,.0f} samplings ({100 * mdd / b['mean']:.0f} % of "
                      f"{name_b}'s mean) with 80 % power; smaller differences are not resolved.")
-    pooled = float(np.sqrt((np.var(ca, ddof=1) + np.var(cb, ddof=1)) / 2))
-    if pooled > 0:
-        lines.append(f"In the mean over evaluations (pooled per-seed std {pooled:.1f}), a two-sided t-test at 5 % "
-                     f"detects a true difference of {minimum_detectable_difference(pooled, n):.1f} with 80 % power.")
+    pooled_curves = float(np.sqrt((np.var(ca, ddof=1) + np.var(cb, ddof=1)) / 2))
+    if pooled_curves > 0:
+        lines.append(f"In the mean over evaluations (pooled per-seed std {pooled_curves:.1f}), a two-sided t-test at "
+                     f"5 % detects a true difference of {minimum_detectable_difference(pooled_curves, n):.1f} with "
+                     "80 % power.")
     return lines
 
 
