@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# What SIAC's sample efficiency depends on: the screen of docs/sample-efficiency.md. Each arm changes the
+# paper's settings (preset l5) in one or a few places and trains development seeds 100 and 101 together in
+# one process to 100,000 samplings on LunarLanderContinuous (100-episode evaluations every 10,000), beside
+# the existing fp32 l5 runs of those seeds (benchmarks/results/execution/fp32). Unfinished runs resume from
+# their checkpoints; a finished one is only reopened.
+#
+#   bash benchmarks/sample_efficiency.sh ARM [ARM...]     (about 1.5 h per arm on one core)
+#   bash benchmarks/sample_efficiency.sh list
+set -euo pipefail
+cd "$(dirname "$0")/.."
+. "${VENV:-.venv}/bin/activate"
+# This checkout's code, also when it is a worktree pinned at a commit that uses another checkout's .venv.
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
+runs=${RUNS:-runs/sample-efficiency}
+steps=${TOTAL_STEPS:-100000}
+seeds=${SEEDS:-100,101}
+
+arm_options() {  # ARM -> the options that differ from l5
+  case "$1" in
+    neg-dim) echo "--target-entropy neg-dim" ;;                        # hypothesis 1
+    eta-2e-8) echo "--polyak 0.00390625" ;;                              # hypothesis 2: eta = 2^-8
+    lr-7.3e-4) echo "--lr 0.00073" ;;                                    # hypothesis 3
+    reward-half) echo "--reward-scale 0.5" ;;                            # hypothesis 4
+    kappa-0.2) echo "--kappa 0.2" ;;                                     # hypothesis 8
+    sac-like) echo "--target-entropy neg-dim --polyak 0.01 --lr 0.00073" ;;
+    *) echo "unknown arm $1; run with 'list'" >&2; return 1 ;;
+  esac
+}
+
+if [ "${1:-list}" = list ]; then
+  for arm in neg-dim eta-2e-8 lr-7.3e-4 reward-half kappa-0.2 sac-like; do
+    echo "$arm: $(arm_options "$arm")"
+  done
+  exit 0
+fi
+mkdir -p "$runs"
+for arm in "$@"; do
+  read -r -a options <<< "$(arm_options "$arm")"
+  OMP_NUM_THREADS=1 siac train --env LunarLanderContinuous-v3 --preset l5 --total-steps "$steps" --threads 1 \
+    --no-progress --seeds "$seeds" "${options[@]}" --out "$runs/$arm" >> "$runs/$arm.log" 2>&1
+done
