@@ -8,17 +8,20 @@ from typing import Literal
 import torch
 from torch import nn
 
-Activation = Literal["hardswish", "relu"]
+Activation = Literal["hardswish", "relu"]  # SIAC's choices (Table II)
+MLPActivation = Literal["hardswish", "relu", "tanh"]  # Activation, and tanh for the PPO/A2C baselines
 InitScheme = Literal["orthogonal", "normal", "default"]
 
 
-def make_activation(name: Activation) -> nn.Module:
-    """Hard-swish (Section VI-A) or ReLU (levels L1-L3 of Table II)."""
+def make_activation(name: MLPActivation) -> nn.Module:
+    """Hard-swish (Section VI-A), ReLU (levels L1-L3 of Table II) or tanh (a PPO/A2C option)."""
     if name == "hardswish":
         return nn.Hardswish()
     if name == "relu":
         return nn.ReLU()
-    raise ValueError(f"unknown activation {name!r}; expected 'hardswish' or 'relu'")
+    if name == "tanh":
+        return nn.Tanh()
+    raise ValueError(f"unknown activation {name!r}; expected 'hardswish', 'relu' or 'tanh'")
 
 
 class FullPrecisionLinear(nn.Linear):
@@ -36,7 +39,7 @@ class FullPrecisionLinear(nn.Linear):
             return super().forward(x.float())
 
 
-def mlp(sizes: Iterable[int], activation: Activation, *, activate_last: bool = False,
+def mlp(sizes: Iterable[int], activation: MLPActivation, *, activate_last: bool = False,
         full_precision_output: bool = False) -> nn.Sequential:
     """Linear layers of the given widths with an activation between them (and after the last if asked).
 

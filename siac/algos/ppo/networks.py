@@ -9,16 +9,9 @@ import torch
 from torch import nn
 
 from siac.core.distributions import tanh_gaussian_log_prob
+from siac.core.nn import MLPActivation, mlp
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
-
-
-def _mlp(sizes: list[int], activation: str) -> nn.Sequential:
-    act = nn.ReLU if activation == "relu" else nn.Tanh
-    layers: list[nn.Module] = []
-    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
-        layers += [nn.Linear(n_in, n_out), act()]
-    return nn.Sequential(*layers)
 
 
 class GaussianPolicy(nn.Module):
@@ -30,13 +23,13 @@ class GaussianPolicy(nn.Module):
     pre-tanh sample u.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: str = "relu",
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: MLPActivation = "relu",
                  squash: bool = False, state_log_std: bool = False, log_std_init: float = 0.0,
                  log_std_min: float = -20.0, log_std_max: float = 2.0):
         super().__init__()
         self.squash, self.state_log_std = squash, state_log_std
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
-        self.body = _mlp([obs_dim, *hidden], activation)
+        self.body = mlp([obs_dim, *hidden], activation, activate_last=True)
         self.mean = nn.Linear(hidden[-1], act_dim)
         if state_log_std:
             self.log_std_head = nn.Linear(hidden[-1], act_dim)
@@ -77,9 +70,9 @@ class GaussianPolicy(nn.Module):
 
 
 class ValueFunction(nn.Module):
-    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str = "relu"):
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: MLPActivation = "relu"):
         super().__init__()
-        self.body = _mlp([obs_dim, *hidden], activation)
+        self.body = mlp([obs_dim, *hidden], activation, activate_last=True)
         self.head = nn.Linear(hidden[-1], 1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
