@@ -3,15 +3,11 @@ with ReLU; Appendix A), a Gaussian or tanh-squashed Gaussian policy."""
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
-from siac.core.distributions import tanh_gaussian_log_prob
+from siac.core.distributions import gaussian_entropy, gaussian_log_prob, tanh_gaussian_log_prob
 from siac.core.nn import MLPActivation, mlp
-
-_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 class GaussianPolicy(nn.Module):
@@ -51,14 +47,13 @@ class GaussianPolicy(nn.Module):
         """log pi of a stored sample (the pre-tanh u when squashed), summed over action dims."""
         if self.squash:
             return tanh_gaussian_log_prob(mean, log_std, sample)
-        z = (sample - mean) / log_std.exp()
-        return (-0.5 * z.pow(2) - log_std - _LOG_SQRT_2PI).sum(-1)
+        return gaussian_log_prob(mean, log_std, sample)
 
     def entropy(self, mean: torch.Tensor, log_std: torch.Tensor, log_prob: torch.Tensor) -> torch.Tensor:
         """Gaussian entropy in closed form; for the squashed policy the estimate -log pi (no closed form)."""
         if self.squash:
             return -log_prob
-        return (log_std + 0.5 + _LOG_SQRT_2PI).sum(-1)
+        return gaussian_entropy(log_std)
 
     def to_action(self, sample: torch.Tensor) -> torch.Tensor:
         """The action in the policy's [-1, 1] range for a stored sample."""
