@@ -1,12 +1,15 @@
 """A fixed-length on-policy rollout: what the behaviour policy did, with what it believed (log-probability,
-value), ready for GAE and minibatching. It knows no algorithm."""
+value), its GAE advantages, and minibatches of it. It knows no algorithm."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 import torch
+
+from .returns import generalized_advantages
 
 
 class RolloutBatch(NamedTuple):
@@ -47,9 +50,17 @@ class Rollout:
         self.episode_end[i] = float(terminated or truncated)
         self.size += 1
 
-    def set_next_values(self, next_values: torch.Tensor) -> None:
-        """V(s_{t+1}) of each transition's own next observation (the final one where an episode was cut)."""
-        self.next_value[: self.size] = next_values
+    @torch.no_grad()
+    def compute_advantages(self, value_fn: Callable[[torch.Tensor], torch.Tensor], gamma: float,
+                           gae_lambda: float) -> None:
+        """Fill ``advantages`` and ``returns`` by GAE (:func:`~siac.core.returns.generalized_advantages`),
+        with V(s_{t+1}) from ``value_fn`` at each transition's own next observation (the final one where an
+        episode was cut)."""
+        n = self.size
+        self.next_value[:n] = value_fn(self.next_obs[:n])
+        self.advantages[:n], self.returns[:n] = generalized_advantages(
+            self.reward[:n], self.value[:n], self.next_value[:n], self.terminated[:n], self.episode_end[:n], gamma,
+            gae_lambda)
 
     def minibatches(self, batch_size: int, generator: torch.Generator):
         """Shuffled minibatches covering the rollout once (the last may be smaller)."""

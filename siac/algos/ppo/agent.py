@@ -23,7 +23,6 @@ from siac.core.errors import CheckpointError
 from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters
-from siac.core.returns import generalized_advantages
 from siac.core.rollout import Rollout
 from siac.core.session import TrainingSession, summarise
 
@@ -155,13 +154,7 @@ class PPO:
 
     def _update(self) -> None:
         cfg, rollout = self.config, self.rollout
-        n = rollout.size
-        with torch.no_grad():
-            rollout.set_next_values(self.value_fn(rollout.next_obs[:n]))
-            advantages, returns = generalized_advantages(
-                rollout.reward[:n], rollout.value[:n], rollout.next_value[:n], rollout.terminated[:n],
-                rollout.episode_end[:n], cfg.gamma, cfg.gae_lambda)
-            rollout.advantages[:n], rollout.returns[:n] = advantages, returns
+        rollout.compute_advantages(self.value_fn, cfg.gamma, cfg.gae_lambda)
         terms = self.learner.update(rollout, self.update_generator)
         rollout.clear()
         self.loop.gradient_steps += int(terms.pop("gradient_steps"))

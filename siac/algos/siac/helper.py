@@ -24,7 +24,6 @@ from siac.algos.ppo.networks import GaussianPolicy, ValueFunction
 from siac.core.buffer import ReplayBuffer
 from siac.core.distributions import tanh_gaussian_sample
 from siac.core.loop import EnvRunner
-from siac.core.returns import generalized_advantages
 from siac.core.rollout import Rollout
 
 from .networks import IntegratedNetwork, evaluate
@@ -171,11 +170,7 @@ class MixedExplorationHelper:
         n = buf.size
         if n < 2:
             return {}
-        with torch.no_grad():
-            buf.set_next_values(self.value_fn(buf.next_obs[:n]))
-            adv, ret = generalized_advantages(buf.reward[:n], buf.value[:n], buf.next_value[:n], buf.terminated[:n],
-                                              buf.episode_end[:n], self.ppo_config.gamma, self.ppo_config.gae_lambda)
-            buf.advantages[:n], buf.returns[:n] = adv, ret
+        buf.compute_advantages(self.value_fn, self.ppo_config.gamma, self.ppo_config.gae_lambda)
         return self.learner.update(buf, generator, batch_size=max(1, min(batch_size, n)))
 
     # -- persistence -------------------------------------------------------------------------------
