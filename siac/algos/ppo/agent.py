@@ -26,6 +26,7 @@ from siac.core.nn import count_parameters
 from siac.core.rollout import Rollout
 from siac.core.session import TrainingSession, summarise
 
+from .acting import rollout_step
 from .config import PPOConfig
 from .learner import PPOLearner
 from .networks import GaussianPolicy, ValueFunction
@@ -102,16 +103,6 @@ class PPO:
 
     # -- acting ------------------------------------------------------------------------------------
     @torch.no_grad()
-    def _act(self, obs: np.ndarray) -> tuple[torch.Tensor, float, float]:
-        """A sample from the behaviour policy: (stored sample, its log-probability, V(s))."""
-        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)[None]
-        mean, log_std = self.policy.distribution_params(obs_t)
-        noise = torch.randn(mean.shape, generator=self.act_generator, device=self.device)
-        sample = mean + log_std.exp() * noise
-        log_prob = self.policy.log_prob(mean, log_std, sample)
-        return sample[0], float(log_prob), float(self.value_fn(obs_t))
-
-    @torch.no_grad()
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action(s) in the environment's units for one observation or a batch."""
         obs = np.asarray(obs, dtype=np.float32)
@@ -120,9 +111,7 @@ class PPO:
         if deterministic:
             action = self.policy.deterministic(obs_t)
         else:
-            mean, log_std = self.policy.distribution_params(obs_t)
-            noise = torch.randn(mean.shape, generator=self.act_generator, device=self.device)
-            action = self.policy.to_action(mean + log_std.exp() * noise)
+            action = self.policy.to_action(self.policy.sample(obs_t, self.act_generator)[2])
         env_action = self.ctx.scaler.to_env(action.cpu().numpy())
         return env_action[0] if single else env_action
 
@@ -143,11 +132,7 @@ class PPO:
 
     def _collect(self, total_steps: int) -> None:
         while not self.rollout.full and self.loop.env_steps < total_steps:
-            obs = self.runner.current_obs()
-            sample, log_prob, value = self._act(obs)
-            transition = self.runner.step(self.policy.to_action(sample).cpu().numpy())
-            self.rollout.add(obs, sample, log_prob, value, transition.reward, transition.next_obs,
-                             transition.terminated, transition.truncated)
+            rollout_step(self.policy, self.value_fn, self.runner, self.rollout, self.act_generator)
             self.loop.env_steps += 1
             self._session.advance(1)
         self.loop.phase = "update"

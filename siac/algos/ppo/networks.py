@@ -43,6 +43,13 @@ class GaussianPolicy(nn.Module):
             log_std = self.log_std.expand_as(mean)
         return mean, log_std
 
+    def sample(self, obs: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(mean, log_std, u) with u = mean + exp(log_std) * eps, eps ~ N(0, I) drawn from ``generator``: the
+        sample that is stored (pre-tanh when squashed); :meth:`to_action` gives its action."""
+        mean, log_std = self.distribution_params(obs)
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device)
+        return mean, log_std, mean + log_std.exp() * noise
+
     def log_prob(self, mean: torch.Tensor, log_std: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
         """log pi of a stored sample (the pre-tanh u when squashed), summed over action dims."""
         if self.squash:

@@ -18,12 +18,13 @@ from dataclasses import dataclass
 
 import torch
 
+from siac.algos.ppo.acting import rollout_step
 from siac.algos.ppo.config import PPOConfig
 from siac.algos.ppo.learner import PPOLearner
 from siac.algos.ppo.networks import GaussianPolicy, ValueFunction
 from siac.core.buffer import ReplayBuffer
 from siac.core.distributions import tanh_gaussian_sample
-from siac.core.loop import EnvRunner
+from siac.core.loop import EnvRunner, Transition
 from siac.core.rollout import Rollout
 
 from .networks import IntegratedNetwork, evaluate
@@ -144,22 +145,10 @@ class MixedExplorationHelper:
         self.on_policy_buffer.clear()
         self.runner.reset(seed=reset_seed)
 
-    @torch.no_grad()
-    def step(self, generator: torch.Generator):
-        """One helper step (line 15); the transition goes into D_on here and is returned for the shared
-        buffer (line 16)."""
-        obs = self.runner.current_obs()
-        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)[None]
-        mean, log_std = self.policy.distribution_params(obs_t)
-        noise = torch.randn(mean.shape, generator=generator, device=self.device)
-        sample = mean + log_std.exp() * noise
-        log_prob = float(self.policy.log_prob(mean, log_std, sample))
-        value = float(self.value_fn(obs_t))
-        action = torch.tanh(sample)[0].cpu().numpy()
-        transition = self.runner.step(action)
-        if not self.on_policy_buffer.full:
-            self.on_policy_buffer.add(obs, sample[0], log_prob, value, transition.reward, transition.next_obs,
-                                      transition.terminated, transition.truncated)
+    def step(self, generator: torch.Generator) -> Transition:
+        """One helper step (line 15); the transition goes into D_on here (while it has room) and is returned
+        for the shared buffer (line 16)."""
+        transition = rollout_step(self.policy, self.value_fn, self.runner, self.on_policy_buffer, generator)
         self.samples += 1
         return transition
 

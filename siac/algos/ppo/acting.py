@@ -1,0 +1,29 @@
+"""Acting for a rollout, shared by PPO/A2C and SIAC's on-policy helper: one step of a Gaussian policy in its
+environment, stored with what the policy believed (the sample's log-probability and V(s))."""
+
+from __future__ import annotations
+
+import torch
+
+from siac.core.loop import EnvRunner, Transition
+from siac.core.rollout import Rollout
+
+from .networks import GaussianPolicy, ValueFunction
+
+
+def rollout_step(policy: GaussianPolicy, value_fn: ValueFunction, runner: EnvRunner, rollout: Rollout,
+                 generator: torch.Generator) -> Transition:
+    """Draw from ``policy`` at the runner's observation (the noise from ``generator``), step the environment
+    with the sample's action, and add the transition to ``rollout`` while it has room. Returns the transition."""
+    obs = runner.current_obs()
+    with torch.no_grad():
+        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=rollout.device)[None]
+        mean, log_std, sample = policy.sample(obs_t, generator)
+        log_prob = float(policy.log_prob(mean, log_std, sample))
+        value = float(value_fn(obs_t))
+    sample = sample[0]
+    transition = runner.step(policy.to_action(sample).cpu().numpy())
+    if not rollout.full:
+        rollout.add(obs, sample, log_prob, value, transition.reward, transition.next_obs, transition.terminated,
+                    transition.truncated)
+    return transition
