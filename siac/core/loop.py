@@ -19,7 +19,7 @@ def episode_seed(base_seed: int, episode_index: int) -> int:
 
 
 class ActionScaler:
-    """Maps the policy's tanh range [-1, 1] onto a Box action space's bounds and back."""
+    """Maps the policy's tanh range [-1, 1] onto a Box action space's bounds."""
 
     def __init__(self, space: gym.spaces.Box):
         self.low = space.low.astype(np.float64)
@@ -27,10 +27,6 @@ class ActionScaler:
 
     def to_env(self, action: np.ndarray) -> np.ndarray:
         return (self.low + (np.asarray(action, dtype=np.float64) + 1.0) * 0.5 * (self.high - self.low)).astype(
-            np.float32)
-
-    def from_env(self, action: np.ndarray) -> np.ndarray:
-        return (2.0 * (np.asarray(action, dtype=np.float64) - self.low) / (self.high - self.low) - 1.0).astype(
             np.float32)
 
 
@@ -53,7 +49,6 @@ class EnvRunner:
         self.obs: np.ndarray | None = None
         self.episode_reset_seed: int | None = None  # the seed the current episode was reset with
         self.episode_return = 0.0
-        self.episode_length = 0
         self.recent_returns: deque[float] = deque(maxlen=history)
         self.completed_episodes = 0
 
@@ -64,7 +59,7 @@ class EnvRunner:
         obs, _ = self.env.reset(seed=self.episode_reset_seed)
         self.episodes_started += 1
         self.obs = np.asarray(obs, dtype=np.float32)
-        self.episode_return, self.episode_length = 0.0, 0
+        self.episode_return = 0.0
         return self.obs
 
     def current_obs(self) -> np.ndarray:
@@ -76,7 +71,6 @@ class EnvRunner:
         next_obs, reward, terminated, truncated, _ = self.env.step(self.scaler.to_env(action))
         next_obs = np.asarray(next_obs, dtype=np.float32)
         self.episode_return += float(reward)
-        self.episode_length += 1
         transition = Transition(obs, np.asarray(action, dtype=np.float32), float(reward), next_obs,
                                 bool(terminated), bool(truncated))
         if terminated or truncated:

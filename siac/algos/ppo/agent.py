@@ -81,7 +81,6 @@ class PPO:
         self.act_generator = torch.Generator(device=self.device).manual_seed(act_seed)
         self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
         self.loop = PPOLoopState()
-        self.last_terms: dict[str, float] = {}
 
     # -- what the session and the CLI read --------------------------------------------------------
     @property
@@ -145,7 +144,6 @@ class PPO:
         self.loop.gradient_steps += int(terms.pop("gradient_steps"))
         self.loop.rollouts += 1
         self.loop.phase = "collect"
-        self.last_terms = terms
         elapsed, steps = self._session.round_rate()
         recent = list(self.runner.recent_returns)[-10:]
         with torch.no_grad():

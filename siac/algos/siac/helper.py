@@ -57,7 +57,6 @@ class HelperSettings:
     hidden_sizes: tuple[int, ...] = (512, 512, 256)
     lr: float = 2e-4
     epochs: int = 10
-    batch_size: int = 128
     buffer_size: int = 2**14  # M_on, Table III
     fit_steps: int = 2000
     fit_batch_size: int = 256
