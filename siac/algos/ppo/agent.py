@@ -23,10 +23,10 @@ from siac.core.errors import CheckpointError
 from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters
-from siac.core.returns import generalized_advantages
 from siac.core.rollout import Rollout
 from siac.core.session import TrainingSession, summarise
 
+from .acting import rollout_step
 from .config import PPOConfig
 from .learner import PPOLearner
 from .networks import GaussianPolicy, ValueFunction
@@ -81,7 +81,6 @@ class PPO:
         self.act_generator = torch.Generator(device=self.device).manual_seed(act_seed)
         self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
         self.loop = PPOLoopState()
-        self.last_terms: dict[str, float] = {}
 
     # -- what the session and the CLI read --------------------------------------------------------
     @property
@@ -103,16 +102,6 @@ class PPO:
 
     # -- acting ------------------------------------------------------------------------------------
     @torch.no_grad()
-    def _act(self, obs: np.ndarray) -> tuple[torch.Tensor, float, float]:
-        """A sample from the behaviour policy: (stored sample, its log-probability, V(s))."""
-        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)[None]
-        mean, log_std = self.policy.distribution_params(obs_t)
-        noise = torch.randn(mean.shape, generator=self.act_generator, device=self.device)
-        sample = mean + log_std.exp() * noise
-        log_prob = self.policy.log_prob(mean, log_std, sample)
-        return sample[0], float(log_prob), float(self.value_fn(obs_t))
-
-    @torch.no_grad()
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action(s) in the environment's units for one observation or a batch."""
         obs = np.asarray(obs, dtype=np.float32)
@@ -121,9 +110,7 @@ class PPO:
         if deterministic:
             action = self.policy.deterministic(obs_t)
         else:
-            mean, log_std = self.policy.distribution_params(obs_t)
-            noise = torch.randn(mean.shape, generator=self.act_generator, device=self.device)
-            action = self.policy.to_action(mean + log_std.exp() * noise)
+            action = self.policy.to_action(self.policy.sample(obs_t, self.act_generator)[2])
         env_action = self.ctx.scaler.to_env(action.cpu().numpy())
         return env_action[0] if single else env_action
 
@@ -144,30 +131,19 @@ class PPO:
 
     def _collect(self, total_steps: int) -> None:
         while not self.rollout.full and self.loop.env_steps < total_steps:
-            obs = self.runner.current_obs()
-            sample, log_prob, value = self._act(obs)
-            transition = self.runner.step(self.policy.to_action(sample).cpu().numpy())
-            self.rollout.add(obs, sample, log_prob, value, transition.reward, transition.next_obs,
-                             transition.terminated, transition.truncated)
+            rollout_step(self.policy, self.value_fn, self.runner, self.rollout, self.act_generator)
             self.loop.env_steps += 1
             self._session.advance(1)
         self.loop.phase = "update"
 
     def _update(self) -> None:
         cfg, rollout = self.config, self.rollout
-        n = rollout.size
-        with torch.no_grad():
-            rollout.set_next_values(self.value_fn(rollout.next_obs[:n]))
-            advantages, returns = generalized_advantages(
-                rollout.reward[:n], rollout.value[:n], rollout.next_value[:n], rollout.terminated[:n],
-                rollout.episode_end[:n], cfg.gamma, cfg.gae_lambda)
-            rollout.advantages[:n], rollout.returns[:n] = advantages, returns
+        rollout.compute_advantages(self.value_fn, cfg.gamma, cfg.gae_lambda)
         terms = self.learner.update(rollout, self.update_generator)
         rollout.clear()
         self.loop.gradient_steps += int(terms.pop("gradient_steps"))
         self.loop.rollouts += 1
         self.loop.phase = "collect"
-        self.last_terms = terms
         elapsed, steps = self._session.round_rate()
         recent = list(self.runner.recent_returns)[-10:]
         with torch.no_grad():

@@ -3,22 +3,11 @@ with ReLU; Appendix A), a Gaussian or tanh-squashed Gaussian policy."""
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
-from siac.core.distributions import tanh_gaussian_log_prob
-
-_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
-
-
-def _mlp(sizes: list[int], activation: str) -> nn.Sequential:
-    act = nn.ReLU if activation == "relu" else nn.Tanh
-    layers: list[nn.Module] = []
-    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
-        layers += [nn.Linear(n_in, n_out), act()]
-    return nn.Sequential(*layers)
+from siac.core.distributions import gaussian_entropy, gaussian_log_prob, tanh_gaussian_log_prob
+from siac.core.nn import MLPActivation, mlp
 
 
 class GaussianPolicy(nn.Module):
@@ -30,13 +19,13 @@ class GaussianPolicy(nn.Module):
     pre-tanh sample u.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: str = "relu",
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: MLPActivation = "relu",
                  squash: bool = False, state_log_std: bool = False, log_std_init: float = 0.0,
                  log_std_min: float = -20.0, log_std_max: float = 2.0):
         super().__init__()
         self.squash, self.state_log_std = squash, state_log_std
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
-        self.body = _mlp([obs_dim, *hidden], activation)
+        self.body = mlp([obs_dim, *hidden], activation, activate_last=True)
         self.mean = nn.Linear(hidden[-1], act_dim)
         if state_log_std:
             self.log_std_head = nn.Linear(hidden[-1], act_dim)
@@ -54,18 +43,24 @@ class GaussianPolicy(nn.Module):
             log_std = self.log_std.expand_as(mean)
         return mean, log_std
 
+    def sample(self, obs: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(mean, log_std, u) with u = mean + exp(log_std) * eps, eps ~ N(0, I) drawn from ``generator``: the
+        sample that is stored (pre-tanh when squashed); :meth:`to_action` gives its action."""
+        mean, log_std = self.distribution_params(obs)
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device)
+        return mean, log_std, mean + log_std.exp() * noise
+
     def log_prob(self, mean: torch.Tensor, log_std: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
         """log pi of a stored sample (the pre-tanh u when squashed), summed over action dims."""
         if self.squash:
             return tanh_gaussian_log_prob(mean, log_std, sample)
-        z = (sample - mean) / log_std.exp()
-        return (-0.5 * z.pow(2) - log_std - _LOG_SQRT_2PI).sum(-1)
+        return gaussian_log_prob(mean, log_std, sample)
 
     def entropy(self, mean: torch.Tensor, log_std: torch.Tensor, log_prob: torch.Tensor) -> torch.Tensor:
         """Gaussian entropy in closed form; for the squashed policy the estimate -log pi (no closed form)."""
         if self.squash:
             return -log_prob
-        return (log_std + 0.5 + _LOG_SQRT_2PI).sum(-1)
+        return gaussian_entropy(log_std)
 
     def to_action(self, sample: torch.Tensor) -> torch.Tensor:
         """The action in the policy's [-1, 1] range for a stored sample."""
@@ -77,9 +72,9 @@ class GaussianPolicy(nn.Module):
 
 
 class ValueFunction(nn.Module):
-    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str = "relu"):
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: MLPActivation = "relu"):
         super().__init__()
-        self.body = _mlp([obs_dim, *hidden], activation)
+        self.body = mlp([obs_dim, *hidden], activation, activate_last=True)
         self.head = nn.Linear(hidden[-1], 1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
