@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,3 +164,16 @@ def test_compare_needs_two_arms(tmp_path):
     write_run(tmp_path / "a", 0, 1000)
     with pytest.raises(SystemExit):
         main(["--arm", "A", str(tmp_path / "a")])
+
+
+RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
+
+
+def test_compare_of_the_committed_lunarlander_runs_gives_the_pinned_report(capsys):
+    """The report compare gives for the committed LunarLander run directories, pinned word for word (its text
+    in data/), so that no change to how run directories are read can change its numbers."""
+    ll = RESULTS / "lunarlander"
+    assert main(["--arm", "L5", *(str(ll / f"l5-s{s}") for s in range(3)),
+                 "--arm", "l5-no-mixed", *(str(ll / f"l5-no-mixed-s{s}") for s in range(3))]) == 0
+    expected = (Path(__file__).parent / "data" / "compare-lunarlander-l5.txt").read_text()
+    assert capsys.readouterr().out == expected
