@@ -2,12 +2,18 @@
 
 A checkpoint is written to a temporary file in the same directory, flushed to disk, then renamed over
 the old one, so a crash mid-write (even SIGKILL) leaves the previous checkpoint intact and loadable.
+
+The document is versioned: ``format`` names it, ``format_version`` its layout. A change to the layout that
+older code would misread bumps :data:`FORMAT_VERSION` and adds the step from the previous version to
+:data:`UPGRADES`, so that :func:`load_checkpoint` reads every older version it has a chain of steps for and
+names the version of any file it cannot read (a newer one, or one too old).
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +23,12 @@ from .errors import CheckpointError
 
 FORMAT = "siac-checkpoint"
 FORMAT_VERSION = 1
+"""The layout :func:`save_checkpoint` writes. Version 1: the agent's payload (``algo``, ``config``, the
+context's ``task``, ``clock`` and ``evaluations``, the algorithm's state) beside ``format`` and
+``format_version``."""
+
+UPGRADES: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {}
+"""``UPGRADES[v]`` turns a version-``v`` document into a version ``v + 1`` one (none yet: 1 is the first)."""
 
 
 def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:
@@ -53,11 +65,29 @@ def load_checkpoint(path: str | Path, *, algo: str | None = None) -> dict[str, A
                               f"{type(exc).__name__}") from exc
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a SIAC project checkpoint")
-    if document.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{path} has checkpoint format version {document.get('format_version')}, "
-                              f"this version reads {FORMAT_VERSION}")
+    document = _upgrade(document, path)
     if algo is not None and document.get("algo") != algo:
         raise CheckpointError(f"{path} holds a {document.get('algo')!r} agent, not {algo!r}")
+    return document
+
+
+def _upgrade(document: dict[str, Any], path: Path) -> dict[str, Any]:
+    """``document`` brought to :data:`FORMAT_VERSION` through :data:`UPGRADES`."""
+    version = document.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise CheckpointError(f"{path} has no valid checkpoint format version ({version!r})")
+    if version > FORMAT_VERSION:
+        raise CheckpointError(f"{path} has checkpoint format version {version}, written by a newer version of "
+                              f"siac; this version reads versions up to {FORMAT_VERSION}")
+    oldest = FORMAT_VERSION
+    while oldest - 1 in UPGRADES:
+        oldest -= 1
+    if version < oldest:
+        raise CheckpointError(f"{path} has checkpoint format version {version}, which this version no longer "
+                              f"reads (it reads versions {oldest} to {FORMAT_VERSION})")
+    while version < FORMAT_VERSION:
+        document = {**UPGRADES[version](document), "format_version": version + 1}
+        version += 1
     return document
 
 
