@@ -25,7 +25,16 @@ class CheckpointError(UserError):
 
 
 class RunDirectoryError(UserError):
-    """The output directory holds a different run."""
+    """The output directory holds a different run, or no run where one is expected."""
+
+
+class RunFormatError(RunDirectoryError, ValueError):
+    """A file of a run directory does not have the format its reader expects (malformed, or written by a
+    newer version)."""
+
+
+class SchemaError(ValueError):
+    """A row logged to a run directory carries a column outside its file's schema (a bug in the caller)."""
 
 
 class NonFiniteLossError(RuntimeError):

@@ -1,63 +1,40 @@
-"""Learning-curve figures from evaluation CSVs.
+"""Learning-curve figures of runs.
 
-An evaluation CSV has the header ``env_steps,mean_return,std_return,n_episodes,wall_time_s`` and one row
-per evaluation. Figures are drawn with matplotlib's object-oriented API on a :class:`Figure` of its own
-(rendered by Agg), so this module neither needs a display nor changes pyplot's global backend.
+A run's curve is given as its :class:`~siac.core.rundir.Evaluations`, its run directory, or an evaluations
+CSV; all of them are read by :mod:`siac.core.rundir`, the one reader of those files. Figures are drawn with
+matplotlib's object-oriented API on a :class:`Figure` of its own (rendered by Agg), so this module neither
+needs a display nor changes pyplot's global backend.
 """
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .rundir import Evaluations, RunDirectory, read_evaluations
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["EVALUATION_COLUMNS", "plot_learning_curve", "plot_paired_runs", "plot_runs", "read_evaluations"]
+__all__ = ["Curve", "plot_learning_curve", "plot_paired_runs", "plot_runs"]
 
-EVALUATION_COLUMNS: tuple[str, ...] = ("env_steps", "mean_return", "std_return", "n_episodes", "wall_time_s")
-_INT_COLUMNS = {"env_steps", "n_episodes"}
+Curve = Evaluations | RunDirectory | Path | str
+"""A run's evaluations, its run directory, or an evaluations CSV."""
 
 X_LABEL = "environment samplings"
 Y_LABEL = "mean evaluation return"
 
 
-def read_evaluations(path: Path) -> dict[str, np.ndarray]:
-    """Read an evaluation CSV into one array per column.
-
-    ``env_steps`` and ``n_episodes`` are int64, the other columns float64. Extra columns are ignored.
-
-    Raises:
-        ValueError: The file is empty, lacks one of :data:`EVALUATION_COLUMNS`, or has a malformed row.
-    """
-    path = Path(path)
-    with path.open(newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            raise ValueError(f"{path}: empty file, expected header {','.join(EVALUATION_COLUMNS)}")
-        header = [h.strip() for h in header]
-        missing = [c for c in EVALUATION_COLUMNS if c not in header]
-        if missing:
-            raise ValueError(
-                f"{path}: not an evaluation CSV: header {','.join(header)!r} lacks column(s) "
-                f"{', '.join(missing)}; expected {','.join(EVALUATION_COLUMNS)}"
-            )
-        index = {c: header.index(c) for c in EVALUATION_COLUMNS}
-        values: dict[str, list[float]] = {c: [] for c in EVALUATION_COLUMNS}
-        for lineno, row in enumerate(reader, start=2):
-            if not row or all(not cell.strip() for cell in row):
-                continue
-            try:
-                for c, i in index.items():
-                    values[c].append(float(row[i]))
-            except (IndexError, ValueError) as ex:
-                raise ValueError(f"{path}:{lineno}: malformed row {row!r}: {ex}") from ex
-    return {c: np.asarray(v, dtype=np.int64 if c in _INT_COLUMNS else np.float64) for c, v in values.items()}
+def _evaluations(curve: Curve) -> Evaluations:
+    if isinstance(curve, Evaluations):
+        return curve
+    if isinstance(curve, RunDirectory):
+        return curve.read_evaluations()
+    path = Path(curve)
+    return RunDirectory(path).read_evaluations() if path.is_dir() else read_evaluations(path)
 
 
 def _new_figure() -> tuple[Figure, Axes]:
@@ -127,9 +104,7 @@ def _mark_first_reach(
     return True
 
 
-def plot_learning_curve(
-    evaluations_csv: Path, out_png: Path, *, title: str, target: float | None = None
-) -> Path:
+def plot_learning_curve(curve: Curve, out_png: Path, *, title: str, target: float | None = None) -> Path:
     """Plot mean evaluation return (with a ±std band) against environment samplings of one run.
 
     A dashed horizontal line marks ``target`` and a star the first evaluation that reached it.
@@ -140,10 +115,10 @@ def plot_learning_curve(
     Raises:
         ValueError: The CSV is not an evaluation CSV or has no rows.
     """
-    data = read_evaluations(evaluations_csv)
-    steps, mean, std = data["env_steps"], data["mean_return"], data["std_return"]
+    data = _evaluations(curve)
+    steps, mean, std = data.env_steps, data.mean_return, data.std_return
     if steps.size == 0:
-        raise ValueError(f"{evaluations_csv}: no evaluations to plot")
+        raise ValueError(f"{data.source}: no evaluations to plot")
     fig, ax = _new_figure()
     color = "C0"
     ax.plot(
@@ -155,33 +130,25 @@ def plot_learning_curve(
     return _finish(fig, ax, out_png, title, target)
 
 
-def _read_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """One run's (env_steps, mean_return), in step order; an error if it has no evaluations."""
-    data = read_evaluations(path)
-    if data["env_steps"].size == 0:
-        raise ValueError(f"{path}: no evaluations to plot")
-    order = np.argsort(data["env_steps"], kind="stable")
-    return data["env_steps"][order], data["mean_return"][order]
-
-
-def _group_curve(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _group_curve(runs: list[Curve]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and std across runs on the union of their steps, up to the shortest run."""
+    evaluations = [_evaluations(run) for run in runs]
     curves = []
-    for p in paths:
-        steps, mean = _read_curve(p)
+    for data in evaluations:
+        steps, mean = data.curve()
         curves.append((steps.astype(np.float64), mean))
     lo = max(s[0] for s, _ in curves)
     hi = min(s[-1] for s, _ in curves)
     grid = np.unique(np.concatenate([s for s, _ in curves]))
     grid = grid[(grid >= lo) & (grid <= hi)]
     if grid.size == 0:  # runs do not overlap
-        raise ValueError(f"runs {', '.join(str(p) for p in paths)} have no environment steps in common")
+        raise ValueError(f"runs {', '.join(e.source for e in evaluations)} have no environment steps in common")
     values = np.stack([np.interp(grid, s, m) for s, m in curves])
     return grid, values.mean(axis=0), values.std(axis=0)
 
 
-def plot_runs(runs: dict[str, list[Path]], out_png: Path, *, title: str, target: float | None = None) -> Path:
-    """Plot several labelled groups of runs (e.g. algorithm -> per-seed evaluation CSVs).
+def plot_runs(runs: dict[str, list[Curve]], out_png: Path, *, title: str, target: float | None = None) -> Path:
+    """Plot several labelled groups of runs (e.g. algorithm -> per-seed run directories).
 
     Each group is drawn as its mean across runs with a band of one std across runs, on the union of the
     runs' evaluation steps, interpolated linearly and cut to the steps all runs of the group cover.
@@ -196,12 +163,12 @@ def plot_runs(runs: dict[str, list[Path]], out_png: Path, *, title: str, target:
     if not runs:
         raise ValueError("plot_runs needs at least one group of runs")
     fig, ax = _new_figure()
-    for k, (label, paths) in enumerate(runs.items()):
-        if not paths:
+    for k, (label, group) in enumerate(runs.items()):
+        if not group:
             raise ValueError(f"group {label!r} has no runs")
-        grid, mean, std = _group_curve(list(paths))
+        grid, mean, std = _group_curve(list(group))
         color = f"C{k % 10}"
-        ax.plot(grid, mean, color=color, label=f"{label} (n={len(paths)})")
+        ax.plot(grid, mean, color=color, label=f"{label} (n={len(group)})")
         ax.fill_between(grid, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
         if target is not None:
             _mark_first_reach(ax, grid, mean, target, color, prefix=f"{label}: ")
@@ -209,11 +176,11 @@ def plot_runs(runs: dict[str, list[Path]], out_png: Path, *, title: str, target:
 
 
 def plot_paired_runs(
-    panels: dict[str, dict[str, Path]], out_png: Path, *, title: str, target: float | None = None
+    panels: dict[str, dict[str, Curve]], out_png: Path, *, title: str, target: float | None = None
 ) -> Path:
     """Plot matched runs side by side: one panel per key (e.g. ``"seed 0"``), each with one curve per label.
 
-    ``panels`` maps a panel's title to ``{label: evaluation CSV}``. A label keeps its colour in every panel
+    ``panels`` maps a panel's title to ``{label: run}``. A label keeps its colour in every panel
     and the panels share their axes, so a seed's runs under two configurations can be read against each
     other. A star marks where each curve first reached ``target``.
 
@@ -236,8 +203,8 @@ def plot_paired_runs(
     for ax, (panel, runs) in zip(axes, panels.items(), strict=True):
         if not runs:
             raise ValueError(f"panel {panel!r} has no runs")
-        for label, path in runs.items():
-            steps, mean = _read_curve(path)
+        for label, run in runs.items():
+            steps, mean = _evaluations(run).curve()
             (line,) = ax.plot(steps, mean, color=colors[label], label=label)
             legend.setdefault(label, line)
             if target is not None:

@@ -118,8 +118,8 @@ class TrainingSession:
             # Rows logged after the checkpoint belong to work that is about to be redone.
             self._evaluations_log.truncate_after(agent.env_steps)
             self._progress_log.truncate_after(agent.env_steps)
-            ctx.evaluations = [{k: float(v) for k, v in r.items()} for r in self._evaluations_log.rows()]
-        self.tb = TensorBoardLog(str(ctx.run_dir.path / "tensorboard") if ctx.tensorboard and ctx.run_dir else None)
+            ctx.evaluations = ctx.run_dir.read_evaluations().rows()
+        self.tb = TensorBoardLog(str(ctx.run_dir.tensorboard_path) if ctx.tensorboard and ctx.run_dir else None)
         self.bar = ProgressBar(self.total_steps, agent.env_steps, ctx.progress_enabled, desc=ctx.task.name)
         self._started = time.perf_counter()
         self._wall_at_start = ctx.clock.wall_time_s
@@ -199,7 +199,7 @@ class TrainingSession:
                "n_episodes": result.n_episodes, "wall_time_s": self.tick()}
         ctx.evaluations.append(row)
         if self._evaluations_log is not None:
-            self._evaluations_log.append(row)
+            self._evaluations_log.append({**row, "episode_returns": result.returns})
         self.tb.scalars(agent.env_steps, {"mean_return": result.mean_return}, "eval")
         return result
 
@@ -220,5 +220,5 @@ class TrainingSession:
             from .plotting import plot_learning_curve
 
             title = self.title or f"{agent.algo.upper()} on {ctx.task.name} (seed {ctx.seed})"
-            plot_learning_curve(ctx.run_dir.path / "evaluations.csv", ctx.run_dir.curve_path, title=title,
+            plot_learning_curve(ctx.run_dir.read_evaluations(), ctx.run_dir.curve_path, title=title,
                                 target=ctx.task.target_return)

@@ -79,7 +79,7 @@ def test_run_directory_contents(tmp_path):
                  "checkpoints/last.pt"):
         assert (run / name).is_file(), name
     header = (run / "evaluations.csv").read_text().splitlines()[0]
-    assert header == "env_steps,mean_return,std_return,n_episodes,wall_time_s"
+    assert header == "env_steps,mean_return,std_return,n_episodes,wall_time_s,episode_returns"
     import json
 
     summary = json.loads((run / "summary.json").read_text())

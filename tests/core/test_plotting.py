@@ -1,4 +1,4 @@
-"""Tests for siac.core.plotting: reading evaluation CSVs and drawing learning curves."""
+"""Tests for siac.core.plotting: drawing learning curves from evaluations read by siac.core.rundir."""
 
 from __future__ import annotations
 
@@ -7,20 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from siac.core.plotting import (
-    EVALUATION_COLUMNS,
-    _samplings_label,
-    plot_learning_curve,
-    plot_paired_runs,
-    plot_runs,
-    read_evaluations,
-)
+from siac.core.plotting import _samplings_label, plot_learning_curve, plot_paired_runs, plot_runs
+from siac.core.rundir import EVALUATION_SCALARS, read_evaluations
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def write_csv(path: Path, steps: list[int], means: list[float], header: str | None = None) -> Path:
-    lines = [header or ",".join(EVALUATION_COLUMNS)]
+    lines = [header or ",".join(EVALUATION_SCALARS)]
     for i, (s, m) in enumerate(zip(steps, means, strict=True)):
         lines.append(f"{s},{m},{abs(m) * 0.1 + 1.0},10,{1.5 * (i + 1)}")
     path.write_text("\n".join(lines) + "\n")
@@ -36,11 +30,11 @@ def assert_png(path: Path) -> None:
 def test_read_evaluations(tmp_path):
     path = write_csv(tmp_path / "e.csv", [0, 1000, 2000], [-1200.0, -800.5, -300.25])
     data = read_evaluations(path)
-    assert set(data) == set(EVALUATION_COLUMNS)
-    np.testing.assert_array_equal(data["env_steps"], [0, 1000, 2000])
-    assert data["env_steps"].dtype == np.int64
-    np.testing.assert_allclose(data["mean_return"], [-1200.0, -800.5, -300.25])
-    np.testing.assert_array_equal(data["n_episodes"], [10, 10, 10])
+    np.testing.assert_array_equal(data.env_steps, [0, 1000, 2000])
+    assert data.env_steps.dtype == np.int64 and data.mean_return.dtype == np.float64
+    np.testing.assert_allclose(data.mean_return, [-1200.0, -800.5, -300.25])
+    np.testing.assert_array_equal(data.n_episodes, [10, 10, 10])
+    assert data.episode_returns == (None, None, None)  # a file without the column
 
 
 def test_wrong_header_is_a_clear_error(tmp_path):
