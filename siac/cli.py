@@ -22,6 +22,7 @@ from siac.algos.registry import ALGORITHMS, get_algorithm, train_together
 from siac.algos.siac.config import DEFAULT_PRESET, SIACConfig
 from siac.core.checkpoint import load_checkpoint
 from siac.core.errors import NonFiniteLossError, UserError
+from siac.core.rundir import RunDirectory
 
 ConfigT = TypeVar("ConfigT")
 
@@ -115,7 +116,7 @@ def _algorithm_and_preset(argv: list[str]):
 
 
 def _resolve_checkpoint(path: Path) -> Path:
-    return path / "checkpoints" / "last.pt" if path.is_dir() else path
+    return RunDirectory(path).checkpoint_path if path.is_dir() else path
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -162,7 +163,7 @@ def train(args: TrainCommand) -> int:
             agent.close()
     for agent, out in zip(agents, outs, strict=True):
         print(one_line_summary(agent.summary()))
-        print(f"learning curve: {out / 'learning_curve.png'}")
+        print(f"learning curve: {RunDirectory(out).curve_path}")
     return 0
 
 

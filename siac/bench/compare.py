@@ -13,7 +13,6 @@ so an arm's mean is a lower bound when some of its seeds failed.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from pathlib import Path
 
@@ -28,25 +27,25 @@ from siac.bench.metrics import (
 )
 from siac.bench.summarize import arm_statistics, load_run
 from siac.core.plotting import plot_paired_runs, plot_runs
+from siac.core.rundir import Evaluations
 
 
-def helper_usage(progress_csv: Path) -> dict[str, float | int | None]:
-    """How much one run's helper explored, from its progress.csv (one row per round).
+def helper_usage(rows: list[dict[str, float | None]]) -> dict[str, float | int | None]:
+    """How much one run's helper explored, from its progress rows (one per round, as
+    :meth:`~siac.core.rundir.RunDirectory.read_progress` gives them).
 
     ``rounds_below_best`` counts the rounds that ended with R < R* (Algorithm 1 line 19), which is logged
     with or without a helper: in a run without one it shows how often the helper *would* have been switched
     on. A round counts as *on* when the helper took samplings in it; an on-period is a maximal run of such
     rounds (each starts with a fit to phi*). The helper fields are None for a run without a helper."""
-    with progress_csv.open() as handle:
-        rows = list(csv.DictReader(handle))
     if not rows:
-        raise ValueError(f"{progress_csv} has no rounds")
-    below = sum(float(r["exploration_reward"]) < float(r["best_exploration_reward"]) for r in rows)
+        raise ValueError("the run has no rounds")
+    below = sum(r["exploration_reward"] < r["best_exploration_reward"] for r in rows)
     usage: dict[str, float | int | None] = {
         "rounds": len(rows), "rounds_below_best": below, "samplings": int(rows[-1]["env_steps"]),
         "rounds_on": None, "periods": None, "longest_period": None, "first_on_samplings": None,
         "helper_samples": None, "helper_share": None}
-    if not rows[0].get("helper_round_samples"):
+    if rows[0].get("helper_round_samples") is None:  # no column, or a blank one: no helper
         return usage
     on = [int(r["helper_round_samples"] or 0) > 0 for r in rows]
     periods, length = [], 0
@@ -63,14 +62,12 @@ def helper_usage(progress_csv: Path) -> dict[str, float | int | None]:
     return usage
 
 
-def curve_mean(evaluations_csv: Path) -> float:
+def curve_mean(evaluations: Evaluations) -> float:
     """The mean of a run's evaluated returns: with evaluations at a fixed period, the area under its learning
     curve divided by its length, a summary that does not depend on a target."""
-    with evaluations_csv.open() as handle:
-        returns = [float(row["mean_return"]) for row in csv.DictReader(handle)]
-    if not returns:
-        raise ValueError(f"{evaluations_csv} has no evaluations")
-    return float(np.mean(returns))
+    if not len(evaluations):
+        raise ValueError(f"{evaluations.source} has no evaluations")
+    return float(np.mean(evaluations.mean_return))
 
 
 def _complexity(value: int | None) -> str:
@@ -92,7 +89,7 @@ def comparison_report(arms: dict[str, list[dict]]) -> str:
     lines += ["", "Evaluated return (mean over each run's evaluations, i.e. the area under its learning curve per "
               "sampling, and the last evaluation), mean over seeds with a 95% bootstrap CI:", "",
               "| arm | mean over evaluations | last evaluation |", "|---|---|---|"]
-    curves = {name: [curve_mean(r["path"] / "evaluations.csv") for r in runs] for name, runs in arms.items()}
+    curves = {name: [curve_mean(r["evaluations"]) for r in runs] for name, runs in arms.items()}
     for name, runs in arms.items():
         cells = []
         for values in (curves[name], [r["final_mean_return"] for r in runs]):
@@ -165,9 +162,9 @@ def _usage_lines(arms: dict[str, list[dict]]) -> list[str]:
     rows = []
     for name, runs in arms.items():
         for run in runs:
-            if not (run["path"] / "progress.csv").is_file():
+            if run["progress"] is None:
                 continue
-            u = helper_usage(run["path"] / "progress.csv")
+            u = helper_usage(run["progress"])
             if u["rounds_on"] is None:
                 helper = "no helper | — | — | — | —"
             else:
@@ -206,12 +203,12 @@ def main(argv: list[str] | None = None) -> int:
         args.markdown.write_text(report + "\n")
     first = next(iter(arms.values()))[0]
     if args.png:
-        plot_runs({name: [r["path"] / "evaluations.csv" for r in runs] for name, runs in arms.items()}, args.png,
+        plot_runs({name: [r["evaluations"] for r in runs] for name, runs in arms.items()}, args.png,
                   title=first["env_id"], target=first["target_return"])
         print(f"figure: {args.png}")
     if args.per_seed_png:
         seeds = sorted({r["seed"] for runs in arms.values() for r in runs})
-        panels = {f"seed {seed}": {name: r["path"] / "evaluations.csv" for name, runs in arms.items()
+        panels = {f"seed {seed}": {name: r["evaluations"] for name, runs in arms.items()
                                    for r in runs if r["seed"] == seed} for seed in seeds}
         plot_paired_runs(panels, args.per_seed_png, title=first["env_id"], target=first["target_return"])
         print(f"figure: {args.per_seed_png}")

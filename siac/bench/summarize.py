@@ -1,51 +1,37 @@
-"""Summarise run directories: a per-seed table, sample-complexity statistics and a learning-curve figure.
+"""Summarise run directories: a per-seed table with each run's status, sample-complexity statistics and a
+learning-curve figure.
 
     python -m siac.bench.summarize RUN_DIR [RUN_DIR ...] [--label NAME] [--png curves.png] [--markdown out.md]
 
-Each RUN_DIR holds ``summary.json`` and ``evaluations.csv`` (as written by ``siac train``); runs are
-grouped by ``--label`` (default: algo and env of each run) in the order given.
+Each RUN_DIR is read by :class:`siac.core.rundir.RunDirectory` (as written by ``siac train``, of any format
+version): a finished run by its ``summary.json``, a run in progress by its config and evaluations so far.
+Runs are grouped by ``--label`` (default: algo and env of each run) in the order given.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
 from siac.bench.metrics import FEW_SEEDS, bootstrap_ci, censored_sample_complexity
+from siac.core.errors import RunDirectoryError
 from siac.core.plotting import plot_runs
+from siac.core.rundir import RunDirectory, RunStatus
 
 
 def load_run(path: Path) -> dict:
-    """A run's summary.json, or — for a run still in progress — the same fields from its config.yaml and
-    evaluations.csv, marked ``in_progress``."""
-    summary_path = path / "summary.json"
-    if summary_path.is_file():
-        summary = json.loads(summary_path.read_text())
-        summary["in_progress"] = False
-    elif (path / "config.yaml").is_file() and (path / "evaluations.csv").is_file():
-        import yaml
-
-        from siac.core.rundir import sample_complexity
-
-        config = yaml.safe_load((path / "config.yaml").read_text())
-        rows = list(csv.DictReader((path / "evaluations.csv").open()))
-        if not rows:
-            raise SystemExit(f"error: {path} has no evaluations yet")
-        returns = [float(r["mean_return"]) for r in rows]
-        summary = {"env_id": config["env_id"], "algo": config["algo"], "seed": config["seed"],
-                   "target_return": config["target_return"],
-                   "sample_complexity": sample_complexity(rows, config["target_return"]),
-                   "total_env_steps": int(rows[-1]["env_steps"]), "final_mean_return": returns[-1],
-                   "best_mean_return": max(returns), "wall_time_s": float(rows[-1]["wall_time_s"]),
-                   "in_progress": True}
-    else:
-        raise SystemExit(f"error: {path} is not a run directory (no summary.json, or config.yaml and evaluations.csv)")
-    summary["path"] = path
-    return summary
+    """A run's results (summary.json once it has finished, else the same fields from its config and
+    evaluations so far) with its ``status`` (``in_progress`` when not finished), ``path``, ``evaluations``
+    and ``progress`` (None without progress.csv), as :meth:`RunDirectory.load` reads them."""
+    try:
+        record = RunDirectory(path).load()
+        results = record.results
+    except RunDirectoryError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    return {**results, "status": record.status.value, "in_progress": record.status is RunStatus.IN_PROGRESS,
+            "path": path, "evaluations": record.evaluations, "progress": record.progress}
 
 
 def arm_statistics(runs: list[dict]) -> dict:
@@ -59,14 +45,14 @@ def arm_statistics(runs: list[dict]) -> dict:
 
 
 def summary_table(runs: list[dict]) -> str:
-    lines = ["| seed | samplings | sample complexity | last evaluation | best evaluation | wall time (h) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| seed | samplings | sample complexity | last evaluation | best evaluation | wall time (h) | status |",
+             "|---|---|---|---|---|---|---|"]
     for run in runs:
         sc = run["sample_complexity"]
-        steps = f"{run['total_env_steps']:,}" + (" (in progress)" if run.get("in_progress") else "")
         lines.append(
-            f"| {run['seed']} | {steps} | {'not reached' if sc is None else f'{sc:,}'} | "
-            f"{run['final_mean_return']:.1f} | {run['best_mean_return']:.1f} | {run['wall_time_s'] / 3600:.2f} |")
+            f"| {run['seed']} | {run['total_env_steps']:,} | {'not reached' if sc is None else f'{sc:,}'} | "
+            f"{run['final_mean_return']:.1f} | {run['best_mean_return']:.1f} | {run['wall_time_s'] / 3600:.2f} | "
+            f"{run['status']} |")
     n_reached = sum(r["sample_complexity"] is not None for r in runs)
     lines.append("")
     lines.append(f"target {runs[0]['target_return']}: reached by {n_reached} of {len(runs)} seeds.")
@@ -97,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         args.markdown.write_text(table + "\n")
     if args.png:
         label = args.label or f"{runs[0]['algo']} ({len(runs)} seeds)"
-        plot_runs({label: [r["path"] / "evaluations.csv" for r in runs]}, args.png,
+        plot_runs({label: [r["evaluations"] for r in runs]}, args.png,
                   title=f"{runs[0]['env_id']}", target=runs[0]["target_return"])
         print(f"figure: {args.png}")
     np.set_printoptions()

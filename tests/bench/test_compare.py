@@ -13,6 +13,7 @@ from siac.bench.metrics import (
     student_t_cdf,
     student_t_quantile,
 )
+from siac.core.rundir import RunDirectory
 
 
 @pytest.mark.parametrize(("p", "df", "expected"), [(0.975, 1, 12.7062), (0.975, 4, 2.7764), (0.8, 4, 0.9410),
@@ -75,12 +76,12 @@ def write_run(path, seed, sc, budget=4000, helper_rounds=None, returns=(-900, -3
 
 def test_curve_mean_is_the_mean_evaluated_return(tmp_path):
     write_run(tmp_path / "r", 0, 2000)
-    assert curve_mean(tmp_path / "r" / "evaluations.csv") == pytest.approx(-600.0)
+    assert curve_mean(RunDirectory(tmp_path / "r").read_evaluations()) == pytest.approx(-600.0)
 
 
 def test_helper_usage_counts_rounds_periods_and_share(tmp_path):
     write_run(tmp_path / "r", 0, 2000, helper_rounds=[0, 100, 100, 0, 50, 0])
-    usage = helper_usage(tmp_path / "r" / "progress.csv")
+    usage = helper_usage(RunDirectory(tmp_path / "r").read_progress())
     assert usage["rounds"] == 6 and usage["rounds_below_best"] == 3
     assert usage["rounds_on"] == 3 and usage["periods"] == 2
     assert usage["longest_period"] == 2 and usage["first_on_samplings"] == 300
@@ -91,7 +92,7 @@ def test_helper_usage_counts_rounds_periods_and_share(tmp_path):
 def test_helper_usage_of_a_run_without_a_helper_counts_only_r_below_r_star(tmp_path):
     (tmp_path / "progress.csv").write_text(
         "env_steps,exploration_reward,best_exploration_reward\n100,-1.0,-1.0\n200,-1.5,-1.0\n300,-0.5,-0.5\n")
-    usage = helper_usage(tmp_path / "progress.csv")
+    usage = helper_usage(RunDirectory(tmp_path).read_progress())
     assert usage["rounds"] == 3 and usage["rounds_below_best"] == 1 and usage["rounds_on"] is None
 
 
@@ -177,3 +178,27 @@ def test_compare_of_the_committed_lunarlander_runs_gives_the_pinned_report(capsy
                  "--arm", "l5-no-mixed", *(str(ll / f"l5-no-mixed-s{s}") for s in range(3))]) == 0
     expected = (Path(__file__).parent / "data" / "compare-lunarlander-l5.txt").read_text()
     assert capsys.readouterr().out == expected
+
+
+def test_summaries_comparisons_and_figures_read_each_file_once_through_the_run_directory(tmp_path, monkeypatch,
+                                                                                         capsys):
+    from siac.bench import summarize
+    from siac.core import rundir
+
+    reads = []
+    read_table = rundir._read_table
+    monkeypatch.setattr(rundir, "_read_table", lambda path: reads.append(path.relative_to(tmp_path)) or
+                        read_table(path))
+    for seed in (0, 1):
+        write_run(tmp_path / f"a{seed}", seed, 1000, helper_rounds=[0, 100])
+        write_run(tmp_path / f"b{seed}", seed, None)
+    arms = ["--arm", "A", str(tmp_path / "a0"), str(tmp_path / "a1"), "--arm", "B", str(tmp_path / "b0"),
+            str(tmp_path / "b1")]
+    assert main([*arms, "--png", str(tmp_path / "c.png"), "--per-seed-png", str(tmp_path / "p.png")]) == 0
+    assert sorted(map(str, reads)) == ["a0/evaluations.csv", "a0/progress.csv", "a1/evaluations.csv",
+                                       "a1/progress.csv", "b0/evaluations.csv", "b1/evaluations.csv"]
+    reads.clear()
+    assert summarize.main([str(tmp_path / "a0"), str(tmp_path / "a1"), "--png", str(tmp_path / "s.png")]) == 0
+    assert sorted(map(str, reads)) == ["a0/evaluations.csv", "a0/progress.csv", "a1/evaluations.csv",
+                                       "a1/progress.csv"]
+    assert "| 0 | 4,000 | 1,000 | -300.0 | -250.0 | 0.02 | finished |" in capsys.readouterr().out

@@ -53,4 +53,4 @@ def test_summarize_a_run_in_progress(tmp_path, capsys):
         "env_steps,mean_return,std_return,n_episodes,wall_time_s\n1000,-900,10,5,1\n2000,-350,10,5,2\n")
     assert main([str(run)]) == 0
     out = capsys.readouterr().out
-    assert "2,000 (in progress)" in out and "| 7 |" in out and "2,000 |" in out
+    assert "| 7 | 2,000 | 2,000 | -350.0 | -350.0 | 0.00 | in progress |" in out

@@ -1,3 +1,4 @@
+import ast
 import json
 from pathlib import Path
 
@@ -295,3 +296,18 @@ def test_every_committed_run_directory_loads_through_the_reader(path):
     assert all(r is None for r in ev.episode_returns)  # format 1 recorded no per-episode returns
     assert record.progress and record.progress[-1]["env_steps"] <= summary["total_env_steps"]
 
+
+def test_no_other_module_names_a_file_of_a_run_directory():
+    """Only siac/core/rundir.py builds the paths of a run directory's files (docstrings and messages may name
+    them)."""
+    names = ("evaluations.csv", "progress.csv", "summary.json", "config.yaml", "format.json", "learning_curve.png",
+             "last.pt", "checkpoints", "tensorboard")
+    offenders = []
+    for source in sorted((REPO / "siac").rglob("*.py")):
+        if source == REPO / "siac" / "core" / "rundir.py":
+            continue
+        for node in ast.walk(ast.parse(source.read_text())):
+            if (isinstance(node, ast.Constant) and isinstance(node.value, str) and not any(c.isspace() for c in
+                    node.value) and any(name in node.value for name in names)):
+                offenders.append(f"{source.relative_to(REPO)}:{node.lineno}: {node.value!r}")
+    assert offenders == []
