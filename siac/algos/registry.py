@@ -21,15 +21,15 @@ class AlgorithmEntry:
     default_preset: str
     make_config: Callable[[str], Any]  # preset name -> config (unvalidated)
     agent_class: type  # SIAC-like: agent(env, config, *, seed, ...); .load(path, env=None, ...)
-    #: Trains several agents of this algorithm in one process, their updates batched: group(agents).learn(n).
+    #: Trains several agents of this algorithm in one process, their updates batched: learn(agents, n).
     #: None: the seeds of ``--seeds`` train one after another in the process.
-    group_class: type | None = None
+    learn_together: Callable[[list, int], None] | None = None
 
 
 def train_together(entry: AlgorithmEntry, agents: list, total_steps: int) -> None:
     """Train ``agents`` (seeds of one algorithm and configuration) to ``total_steps`` samplings each."""
-    if len(agents) > 1 and entry.group_class is not None:
-        entry.group_class(agents).learn(total_steps)
+    if entry.learn_together is not None:
+        entry.learn_together(agents, total_steps)
         return
     for agent in agents:
         agent.learn(total_steps)
@@ -55,11 +55,11 @@ def _register_builtin() -> None:
     from siac.algos import ppo as ppo_pkg
     from siac.algos.siac import SIAC, SIACConfig
     from siac.algos.siac import config as siac_config
-    from siac.algos.siac.group import SIACGroup
+    from siac.algos.siac.agent import learn_together
 
     register_algorithm(AlgorithmEntry(
         "siac", "Stochastic Integrated Actor-Critic", SIACConfig, siac_config.PRESET_DESCRIPTIONS,
-        siac_config.DEFAULT_PRESET, siac_config.preset, SIAC, SIACGroup))
+        siac_config.DEFAULT_PRESET, siac_config.preset, SIAC, learn_together))
     for name, label in (("ppo", "Proximal Policy Optimization"), ("a2c", "Advantage Actor-Critic")):
         presets = {k: f"Table IV variant ({k[-1]})" for k in ppo_pkg.PRESETS if k.startswith(name)}
         register_algorithm(AlgorithmEntry(

@@ -29,6 +29,10 @@ class ReplayBuffer:
         self.position = 0  # next slot to write
         self.total_added = 0
 
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        return (self.obs_dim,)
+
     def __len__(self) -> int:
         return self.size
 

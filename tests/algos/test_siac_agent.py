@@ -41,15 +41,15 @@ def assert_same_state(a: SIAC, b: SIAC) -> None:
         assert torch.equal(v, b.learner.target_net.state_dict()[k]), k
     import dataclasses
 
-    assert a.loop == b.loop
+    assert a.run.state == b.run.state
     assert dataclasses.replace(a.ctx.clock, wall_time_s=0.0) == dataclasses.replace(b.ctx.clock, wall_time_s=0.0)
     assert torch.equal(a.learner.state.loss_average, b.learner.state.loss_average)
     assert torch.equal(a.learner.state.log_alpha, b.learner.state.log_alpha)
     n = len(a.buffer)
     assert n == len(b.buffer) and torch.equal(a.buffer.obs[:n], b.buffer.obs[:n])
     assert torch.equal(a.buffer.reward[:n], b.buffer.reward[:n])
-    assert torch.equal(a.act_generator.get_state(), b.act_generator.get_state())
-    assert torch.equal(a.update_generator.get_state(), b.update_generator.get_state())
+    assert torch.equal(a.run.act_generator.get_state(), b.run.act_generator.get_state())
+    assert torch.equal(a.run.update_generator.get_state(), b.run.update_generator.get_state())
 
 
 def test_same_seed_same_actions_and_losses(tmp_path):
@@ -88,7 +88,8 @@ def test_run_directory_contents(tmp_path):
     assert summary["total_env_steps"] == 264 and summary["target_return"] == -400.0
     # environment samplings: warm-up 64 + 4 rounds of 50, exactly the budget; K = floor((1 + B/M) K0)
     expected_updates = sum(int((1 + (64 + 50 * r) / 1024) * 10) for r in range(1, 5))
-    assert agent.loop.env_steps == 264 and agent.loop.rounds == 4 and agent.loop.updates == expected_updates
+    state = agent.run.state
+    assert state.env_steps == 264 and state.rounds == 4 and state.updates == expected_updates
 
 
 def test_save_load_gives_identical_predict(tmp_path):
@@ -152,9 +153,10 @@ def test_sigkill_mid_round_then_resume_matches_uninterrupted(tmp_path):
     assert subprocess.run(_train_cmd(reference, total), env=env, capture_output=True).returncode == 0
     a, b = load_checkpoint(killed / "checkpoints" / "last.pt"), load_checkpoint(reference / "checkpoints" / "last.pt")
     assert a["loop"]["env_steps"] == b["loop"]["env_steps"] == total
-    for key in ("env_steps", "updates", "rounds", "batch_size", "iterations", "exploration_reward",
-                "best_exploration_reward"):
+    for key in ("env_steps", "updates", "rounds", "batch_size", "iterations"):
         assert a["loop"][key] == b["loop"][key], key
+    for key in ("exploration_reward", "best_exploration_reward"):
+        assert a["hooks"][key] == b["hooks"][key], key
     for k, v in a["learner"]["net"].items():
         assert torch.equal(v, b["learner"]["net"][k]), k
     assert torch.equal(a["learner"]["loss_average"], b["learner"]["loss_average"])
@@ -185,9 +187,8 @@ def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypa
     good = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
     original = agent.learner.update
 
-    def poisoned(batch, noise_next, noise_pi):
-        terms = original(batch, noise_next, noise_pi)
-        return {**terms, "critic": torch.tensor(math.nan)}
+    def poisoned(batch, noise):
+        return original(batch, noise)._replace(critic=torch.tensor(math.nan))
 
     monkeypatch.setattr(agent.learner, "update", poisoned)
     with pytest.raises(NonFiniteLossError, match="non-finite"):
@@ -250,4 +251,4 @@ def test_custom_env_through_module_form():
     agent = SIAC("tests.core._custom_env:CustomEnv-v0", SIACConfig(**TINY), eval_every=1000, eval_episodes=1,
                  progress=False)
     agent.learn(114)
-    assert agent.loop.env_steps == 114
+    assert agent.env_steps == 114

@@ -20,9 +20,6 @@ from siac.algos.siac.learner import (
     UpdateHyper,
     gradient_function,
     loss_gradients,
-    siac_update_many,
-    stack_states,
-    unstack_into,
 )
 from siac.algos.siac.networks import IntegratedNetwork
 from siac.core.errors import ConfigError
@@ -45,13 +42,13 @@ def make_inputs(seed: int = 1, device: str = "cpu", reward_scale: float = 50.0):
                   reward_scale * torch.randn(N, generator=gen), torch.randn(N, OBS, generator=gen),
                   (torch.rand(N, generator=gen) < 0.1).float())
     noise = torch.randn(2, N, ACT, generator=gen)
-    return Batch(*(t.to(device) for t in batch)), noise[0].to(device), noise[1].to(device)
+    return Batch(*(t.to(device) for t in batch)), noise.to(device)
 
 
 def gradients_of(learner: SIACLearner, fn, inputs):
     s = learner.state
-    batch, noise_next, noise_pi = inputs
-    return fn(learner.net, s.params, s.log_alpha, s.target_params, s.loss_average, batch, noise_next, noise_pi, HP)
+    batch, noise = inputs
+    return fn(learner.net, s.params, s.log_alpha, s.target_params, s.loss_average, batch, noise[0], noise[1], HP)
 
 
 def flat(grads) -> torch.Tensor:
@@ -79,9 +76,9 @@ def test_bf16_update_is_close_to_the_fp32_update():
     exact_grads, exact = gradients_of(learner, loss_gradients, inputs)
     bf16_grads, bf16 = gradients_of(learner, gradient_function(precision="bf16"), inputs)
     # The Q values the critic loss compares with its targets are float32 (the output layers are).
-    assert bf16["q"].dtype == torch.float32
+    assert bf16.q.dtype == torch.float32
     for key in ("critic", "actor", "temperature"):
-        torch.testing.assert_close(bf16[key].float(), exact[key], rtol=2e-2, atol=1e-3, msg=key)
+        torch.testing.assert_close(getattr(bf16, key).float(), getattr(exact, key), rtol=2e-2, atol=1e-3, msg=key)
     cosine = torch.nn.functional.cosine_similarity(flat(bf16_grads), flat(exact_grads), dim=0)
     assert cosine > 0.99
     # ... and bf16 really ran: the gradients are not bit-identical.
@@ -94,7 +91,7 @@ def test_bf16_autocast_reaches_the_agent(tmp_path):
     agent = tiny_agent(precision="bf16")
     assert agent.learner.precision == "bf16"
     agent.learn(200)
-    assert agent.loop.updates > 0
+    assert agent.run.state.updates > 0
     assert all(torch.isfinite(p).all() for p in agent.net.parameters())
 
 
@@ -115,7 +112,8 @@ def test_compiled_update_equals_the_eager_update():
         terms_eager = eager.update(*inputs)
         terms_compiled = compiled.update(*inputs)
         for key in ("critic", "actor", "temperature", "loss_average"):
-            torch.testing.assert_close(terms_compiled[key], terms_eager[key], rtol=1e-4, atol=1e-5, msg=key)
+            torch.testing.assert_close(getattr(terms_compiled, key), getattr(terms_eager, key), rtol=1e-4,
+                                       atol=1e-5, msg=key)
     for (name, x), y in zip(eager.net.state_dict().items(), compiled.net.state_dict().values(), strict=True):
         torch.testing.assert_close(y, x, rtol=1e-4, atol=1e-5, msg=name)
     torch.testing.assert_close(compiled.state.log_alpha, eager.state.log_alpha, rtol=1e-5, atol=1e-6)
@@ -127,18 +125,15 @@ def test_compiled_group_update_equals_the_eager_group_update():
     seeds = 3
     eager = [make_learner(s) for s in range(seeds)]
     compiled = [make_learner(s, compile=True) for s in range(seeds)]
-    stacked_eager = stack_states([x.state for x in eager])
-    stacked_compiled = stack_states([x.state for x in compiled])
+    group_eager, group_compiled = eager[0].group(eager), compiled[0].group(compiled)
     for step in range(3):
         per_seed = [make_inputs(seed=100 * s + step) for s in range(seeds)]
         batch = Batch(*(torch.stack([p[0][f] for p in per_seed]) for f in range(len(Batch._fields))))
-        noise_next = torch.stack([p[1] for p in per_seed])
-        noise_pi = torch.stack([p[2] for p in per_seed])
-        siac_update_many(eager[0].net, stacked_eager, batch, noise_next, noise_pi, HP)
-        siac_update_many(compiled[0].net, stacked_compiled, batch, noise_next, noise_pi, HP,
-                         compiled[0].gradients_many())
-    unstack_into(stacked_eager, [x.state for x in eager])
-    unstack_into(stacked_compiled, [x.state for x in compiled])
+        noise = torch.stack([p[1] for p in per_seed])
+        group_eager.update(batch, noise)
+        group_compiled.update(batch, noise)
+    group_eager.close()
+    group_compiled.close()
     for a, b in zip(eager, compiled, strict=True):
         for (name, x), y in zip(a.net.state_dict().items(), b.net.state_dict().values(), strict=True):
             torch.testing.assert_close(y, x, rtol=1e-4, atol=1e-5, msg=name)
@@ -158,7 +153,8 @@ def test_cuda_update_equals_the_cpu_update(compile):
         terms_cpu = cpu.update(*make_inputs(seed=20 + step))
         terms_gpu = gpu.update(*make_inputs(seed=20 + step, device="cuda"))
         for key in ("critic", "actor", "loss_average"):
-            torch.testing.assert_close(terms_gpu[key].cpu(), terms_cpu[key], rtol=1e-4, atol=1e-5, msg=key)
+            torch.testing.assert_close(getattr(terms_gpu, key).cpu(), getattr(terms_cpu, key), rtol=1e-4, atol=1e-5,
+                                       msg=key)
     for (name, x), y in zip(cpu.net.state_dict().items(), gpu.net.state_dict().values(), strict=True):
         torch.testing.assert_close(y.cpu(), x, rtol=1e-4, atol=1e-5, msg=name)
 
@@ -169,7 +165,7 @@ def test_cuda_stacked_policy_equals_the_cpu_one(compile):
     import numpy as np
 
     from siac import SIAC, preset
-    from siac.algos.siac.group import StackedPolicy
+    from siac.algos.siac.learner import StackedPolicy
 
     torch.backends.cuda.matmul.allow_tf32 = False
     cfg = preset("l5-no-mixed", width=32)
@@ -177,6 +173,6 @@ def test_cuda_stacked_policy_equals_the_cpu_one(compile):
               for device in ("cpu", "cuda")}
     obs = np.random.default_rng(0).standard_normal((4, 3)).astype(np.float32)
     noise = torch.randn((4, 1), generator=torch.Generator().manual_seed(1))
-    cpu = StackedPolicy(agents["cpu"][0].net, torch.device("cpu")).stack(agents["cpu"]).sample(obs, noise)
-    gpu = StackedPolicy(agents["cuda"][0].net, torch.device("cuda"), compile=compile).stack(agents["cuda"])
-    np.testing.assert_allclose(gpu.sample(obs, noise.cuda()), cpu, rtol=1e-4, atol=1e-5)
+    cpu = StackedPolicy(agents["cpu"][0].net).stack([a.learner for a in agents["cpu"]]).explore(obs, noise)
+    gpu = StackedPolicy(agents["cuda"][0].net, compile=compile).stack([a.learner for a in agents["cuda"]])
+    np.testing.assert_allclose(gpu.explore(obs, noise.cuda()), cpu, rtol=1e-4, atol=1e-5)

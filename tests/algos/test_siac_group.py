@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from siac import SIAC, preset
-from siac.algos.siac.group import SIACGroup, StackedPolicy
+from siac.algos.siac.agent import learn_together
+from siac.algos.siac.learner import StackedPolicy
 
 
 def make(seed, run_dir=None, **overrides):
@@ -18,7 +19,7 @@ def make(seed, run_dir=None, **overrides):
 
 
 def assert_close_agents(a: SIAC, b: SIAC) -> None:
-    assert a.loop.env_steps == b.loop.env_steps and a.loop.updates == b.loop.updates
+    assert a.env_steps == b.env_steps and a.run.state.updates == b.run.state.updates
     for (name, x), y in zip(a.net.state_dict().items(), b.net.state_dict().values(), strict=True):
         torch.testing.assert_close(y, x, rtol=1e-4, atol=1e-5, msg=name)
     n = len(a.buffer)
@@ -34,7 +35,7 @@ def test_a_seed_in_a_group_of_three_matches_it_alone(level, tmp_path):
     for agent in alone:
         agent.learn(total)
     group = [make(s, tmp_path / f"group{s}", preset=level, **extra) for s in (0, 1, 2)]
-    SIACGroup(group).learn(total)
+    learn_together(group, total)
     for a, g in zip(alone, group, strict=True):
         assert_close_agents(a, g)
         assert (tmp_path / f"group{g.seed}" / "summary.json").is_file()
@@ -51,14 +52,13 @@ def test_the_stacked_policy_gives_each_seed_its_own_action():
     rng = np.random.default_rng(0)
     obs = rng.standard_normal((3, 3)).astype(np.float32)
     noise = torch.randn((3, 1), generator=torch.Generator().manual_seed(1))
-    stacked = StackedPolicy(agents[0].net, agents[0].device).stack(agents).sample(obs, noise)
+    stacked = StackedPolicy(agents[0].net).stack([a.learner for a in agents]).explore(obs, noise)
     assert stacked.shape == (3, 1) and np.all(np.abs(stacked) <= 1)
     for i, agent in enumerate(agents):
-        agent.act_generator.manual_seed(7)
         expected_noise = torch.randn((1, 1), generator=torch.Generator().manual_seed(7))
-        alone = agent._policy_action(obs[i : i + 1], deterministic=False)
+        alone = agent.learner.explore(torch.as_tensor(obs[i : i + 1]), expected_noise).numpy()
         # the same draw through the stacked pass
-        row = StackedPolicy(agent.net, agent.device).stack([agent]).sample(obs[i : i + 1], expected_noise)
+        row = StackedPolicy(agent.net).stack([agent.learner]).explore(obs[i : i + 1], expected_noise)
         np.testing.assert_allclose(row, alone, rtol=1e-5, atol=1e-6)
         with torch.no_grad():
             mean, log_std = agent.net.policy(torch.as_tensor(obs[i : i + 1]))

@@ -207,7 +207,7 @@ def test_update_moves_only_what_it_should_and_target_by_polyak():
     before = {n: p.clone() for n, p in learner.state.params.items()}
     target_before = {n: p.clone() for n, p in learner.state.target_params.items()}
     gen = torch.Generator().manual_seed(0)
-    learner.update(_batch(gen), torch.randn(N, ACT), torch.randn(N, ACT))
+    learner.update(_batch(gen), torch.randn(2, N, ACT))
     for n, p in learner.state.params.items():
         expected_target = target_before[n] + 0.25 * (p - target_before[n])
         torch.testing.assert_close(learner.state.target_params[n], expected_target)

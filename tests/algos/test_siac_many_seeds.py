@@ -2,7 +2,7 @@
 
 import torch
 
-from siac.algos.siac.learner import SIACLearner, UpdateHyper, siac_update_many, stack_states, unstack_into
+from siac.algos.siac.learner import SIACLearner, UpdateHyper, stack_states
 from siac.algos.siac.networks import IntegratedNetwork
 from siac.core.types import Batch
 
@@ -22,24 +22,22 @@ def batches(seed: int, steps: int):
         yield (Batch(torch.randn(N, OBS, generator=gen), torch.rand(N, ACT, generator=gen) * 2 - 1,
                      torch.randn(N, generator=gen), torch.randn(N, OBS, generator=gen),
                      (torch.rand(N, generator=gen) < 0.1).float()),
-               torch.randn(N, ACT, generator=gen), torch.randn(N, ACT, generator=gen))
+               torch.randn(2, N, ACT, generator=gen))
 
 
 def test_a_seed_in_a_group_matches_the_same_seed_alone():
     steps = 5
     alone = [learner(s) for s in range(SEEDS)]
     for s, agent in enumerate(alone):
-        for batch, nn_, npi in batches(s, steps):
-            agent.update(batch, nn_, npi)
+        for batch, noise in batches(s, steps):
+            agent.update(batch, noise)
     group = [learner(s) for s in range(SEEDS)]
-    stacked = stack_states([g.state for g in group])
+    together = group[0].group(group)
     streams = [list(batches(s, steps)) for s in range(SEEDS)]
     for k in range(steps):
         batch = Batch(*(torch.stack([streams[s][k][0][f] for s in range(SEEDS)]) for f in range(5)))
-        noise_next = torch.stack([streams[s][k][1] for s in range(SEEDS)])
-        noise_pi = torch.stack([streams[s][k][2] for s in range(SEEDS)])
-        siac_update_many(group[0].net, stacked, batch, noise_next, noise_pi, HP)
-    unstack_into(stacked, [g.state for g in group])
+        together.update(batch, torch.stack([streams[s][k][1] for s in range(SEEDS)]))
+    together.close()
     for a, g in zip(alone, group, strict=True):
         for (name, x), y in zip(a.net.state_dict().items(), g.net.state_dict().values(), strict=True):
             torch.testing.assert_close(y, x, rtol=1e-5, atol=1e-6, msg=name)
@@ -52,8 +50,7 @@ def test_a_seed_in_a_group_matches_the_same_seed_alone():
 
 def test_seeds_with_different_step_counts_are_refused():
     a, b = learner(0), learner(1)
-    batch, nn_, npi = next(batches(0, 1))
-    a.update(batch, nn_, npi)
+    a.update(*next(batches(0, 1)))
     try:
         stack_states([a.state, b.state])
     except ValueError as exc:

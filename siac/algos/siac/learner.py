@@ -13,8 +13,9 @@ import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
+import numpy as np
 import torch
 from torch.func import grad
 
@@ -47,9 +48,16 @@ class UpdateHyper:
     reliability_override: float | None = None  # a fixed lambda, for controls
 
 
-#: The terms of one update: critic loss L ("critic"), actor objective J ("actor"), the temperature loss,
-#: lambda ("reliability"), the new L-bar ("loss_average"), and detached log-probabilities and Q values.
-LossTerms = dict[str, torch.Tensor]
+class LossTerms(NamedTuple):
+    """The terms of one update (with a leading seed dimension when several seeds update together)."""
+
+    critic: torch.Tensor  # L, Algorithm 1 line 31
+    actor: torch.Tensor  # J, line 33
+    temperature: torch.Tensor  # the temperature loss
+    reliability: torch.Tensor  # lambda, line 32
+    loss_average: torch.Tensor  # the new L-bar
+    log_prob: torch.Tensor  # log pi(a|s) of the actions inside J, detached
+    q: torch.Tensor  # Q1(s, a) of the batch's actions, detached
 
 
 def compute_target(net: IntegratedNetwork, target_params: Params, batch: Batch, noise_next: torch.Tensor,
@@ -97,8 +105,8 @@ def compute_loss_terms(
         q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", target_code, action)
     objective = actor_objective(q1_pi, q2_pi, log_prob, alpha)
     alpha_loss = temperature_loss(log_alpha, log_prob.detach(), hp.target_entropy)
-    return {"critic": loss, "actor": objective, "temperature": alpha_loss, "reliability": reliability,
-            "loss_average": new_average, "log_prob": log_prob.detach(), "q": q1.detach()}
+    return LossTerms(critic=loss, actor=objective, temperature=alpha_loss, reliability=reliability,
+                     loss_average=new_average, log_prob=log_prob.detach(), q=q1.detach())
 
 
 @dataclass
@@ -115,7 +123,7 @@ class LearnerState:
 def _objective(params, log_alpha, net, target_params, batch, target, noise_pi, loss_average, hp):
     terms = compute_loss_terms(net, params, log_alpha, target_params, batch, target, noise_pi,
                                loss_average, hp)
-    total = adaptive_objective(terms["critic"], terms["actor"], terms["reliability"]) + terms["temperature"]
+    total = adaptive_objective(terms.critic, terms.actor, terms.reliability) + terms.temperature
     return total, terms
 
 
@@ -186,7 +194,7 @@ def siac_update(
     """One iteration k of Algorithm 1 (lines 29-35), in place on ``state``; returns the loss terms."""
     grads, terms = gradients(net, state.params, state.log_alpha, state.target_params, state.loss_average,
                              batch, noise_next, noise_pi, hp)
-    _apply_step(state, grads, terms["loss_average"], hp)
+    _apply_step(state, grads, terms.loss_average, hp)
     return terms
 
 
@@ -244,8 +252,41 @@ class SIACLearner:
             return self.hp.reliability_override
         return math.exp(-float(self.state.loss_average) ** 2)
 
-    def update(self, batch: Batch, noise_next: torch.Tensor, noise_pi: torch.Tensor) -> LossTerms:
-        return siac_update(self.net, self.state, batch, noise_next, noise_pi, self.hp, self.gradients)
+    # -- what the off-policy loop drives (siac.core.offpolicy.OffPolicyLearner) ------------------------
+    @torch.no_grad()
+    def explore(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """Line 11: a ~ pi_phi(.|s) as tanh(mean + std * noise), in [-1, 1]."""
+        mean, log_std = self.net.policy(obs)
+        return tanh_gaussian_sample(mean, log_std, noise)[0]
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action tanh(mean) of the evaluation protocol."""
+        return torch.tanh(self.net.policy(obs)[0])
+
+    def update_noise(self, batch_size: int, generator: torch.Generator) -> torch.Tensor:
+        """Noise for a' ~ pi_phi'(s') (row 0) and for the actions inside J (row 1): shape (2, N, dim a)."""
+        return torch.randn((2, batch_size, self.net.act_dim), generator=generator, device=self.state.log_alpha.device)
+
+    def update(self, batch: Batch, noise: torch.Tensor) -> LossTerms:
+        """One iteration of Part II on ``batch`` with :meth:`update_noise`'s noise."""
+        return siac_update(self.net, self.state, batch, noise[0], noise[1], self.hp, self.gradients)
+
+    @staticmethod
+    def metrics(terms: LossTerms) -> dict[str, torch.Tensor]:
+        return {"critic": terms.critic.detach().mean(), "actor": terms.actor.detach().mean(),
+                "reliability": terms.reliability.detach().mean(), "loss_average": terms.loss_average.detach().mean(),
+                "q": terms.q.detach().mean(), "entropy": -terms.log_prob.mean()}
+
+    def group_key(self) -> int:
+        """Adam's bias correction is shared by a group: its members must have taken the same number of steps."""
+        return self.state.optimizer.step
+
+    def group(self, learners: list[SIACLearner]) -> SIACLearnerGroup:
+        return SIACLearnerGroup(learners)
+
+    def group_actor(self) -> StackedPolicy:
+        return StackedPolicy(self.net, compile=self.compile)
 
     def state_dict(self) -> dict:
         return {
@@ -309,9 +350,48 @@ def unstack_into(stacked: LearnerState, states: list[LearnerState]) -> None:
             state.loss_average = stacked.loss_average[i].clone()
 
 
-def siac_update_many(net: IntegratedNetwork, state: LearnerState, batch: Batch, noise_next: torch.Tensor,
-                     noise_pi: torch.Tensor, hp: UpdateHyper, gradients: GradientFn = loss_gradients_many) -> LossTerms:
-    """:func:`siac_update` for S seeds at once: every tensor of ``state``, ``batch`` and the noise has a
-    leading seed dimension (see :func:`loss_gradients_many`), so each seed gets exactly the update it would
-    get alone."""
-    return siac_update(net, state, batch, noise_next, noise_pi, hp, gradients)
+class SIACLearnerGroup:
+    """Several seeds' learners of one configuration updated by one vectorised call
+    (:func:`loss_gradients_many`): each seed gets exactly the update it would get alone."""
+
+    def __init__(self, learners: list[SIACLearner]):
+        self.learners = learners
+        self.stacked = stack_states([learner.state for learner in learners])
+        self.gradients = learners[0].gradients_many()
+
+    def update(self, batch: Batch, noise: torch.Tensor) -> list[LossTerms]:
+        """``batch`` and ``noise`` have a leading seed dimension; returns each seed's terms."""
+        first = self.learners[0]
+        terms = siac_update(first.net, self.stacked, batch, noise[:, 0], noise[:, 1], first.hp, self.gradients)
+        return [LossTerms(*(term[i] for term in terms)) for i in range(len(self.learners))]
+
+    def close(self) -> None:
+        unstack_into(self.stacked, [learner.state for learner in self.learners])
+
+
+class StackedPolicy:
+    """The stochastic policies of several seeds, evaluated for one observation each by one vectorised call.
+
+    :meth:`stack` takes the seeds' current parameters (again after each update phase); ``compile=True`` wraps
+    the vectorised forward pass in ``torch.compile``, which removes most of ``vmap``'s per-call overhead.
+    """
+
+    def __init__(self, net: IntegratedNetwork, compile: bool = False):
+        self.net = net
+        self.params: Params = {}
+        self._policy = torch.func.vmap(lambda p, o: evaluate(net, p, "policy", o))
+        if compile:
+            self._policy = torch.compile(self._policy)
+
+    def stack(self, learners: list[SIACLearner]) -> StackedPolicy:
+        names = learners[0].state.params
+        self.params = {k: torch.stack([learner.state.params[k] for learner in learners]) for k in names}
+        return self
+
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        """Actions in [-1, 1], shape (S, act_dim), for observations (S, ...) and standard normal noise
+        (S, act_dim): seed i's row is what its own policy gives for its observation and noise."""
+        device = noise.device
+        mean, log_std = self._policy(self.params, torch.as_tensor(obs, device=device)[:, None])
+        return tanh_gaussian_sample(mean, log_std, noise[:, None])[0][:, 0].cpu().numpy()
