@@ -28,12 +28,13 @@ def run_variant(helper: bool, rounds: int, threads: int) -> dict:
     result: dict = {"helper": helper}
     if helper:
         start = time.perf_counter()
-        agent.helper.fit(agent.net, agent.best_params, agent.learner.alpha, agent.buffer, agent.helper_generator)
+        agent.helper.fit(agent.net, agent.rounds.best_params, agent.learner.alpha, agent.buffer,
+                         agent.rounds.helper_generator)
         result["fit_s"] = time.perf_counter() - start
         result["fit_kl"] = agent.helper.last_fit["fit_kl"]
         agent.helper.enabled = True
         agent.config.kappa = 1e-12  # keep R just below R* so that the helper stays on for the timed rounds
-        agent.loop.best_exploration_reward = float("inf")
+        agent.rounds.best_exploration_reward = float("inf")
     start_steps = agent.env_steps
     start = time.perf_counter()
     for _ in range(rounds):

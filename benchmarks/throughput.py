@@ -19,10 +19,11 @@ import time
 
 import torch
 
-from siac.algos.siac.agent import SIAC
+from siac.algos.siac.agent import SIAC, learn_together
 from siac.algos.siac.config import preset
-from siac.algos.siac.group import SIACGroup, StackedPolicy
+from siac.algos.siac.learner import StackedPolicy
 from siac.algos.siac.schedule import growth_schedule
+from siac.core import offpolicy
 
 ENV = "LunarLanderContinuous-v3"
 
@@ -53,23 +54,26 @@ def training_rate(seeds: int, samplings: int, device: str = "cpu", untimed_round
     evaluation."""
     cfg = dataclasses.replace(preset("l5-no-mixed"), **overrides)
     agents = [SIAC(ENV, cfg, seed=100 + s, device=device, eval_every=10**9, progress=False) for s in range(seeds)]
-    group = SIACGroup(agents)
     timed_from = cfg.warmup_steps + untimed_rounds * cfg.round_steps
     if timed_from >= samplings:
         raise ValueError(f"--samplings {samplings} leaves nothing to time after {timed_from} untimed samplings")
-    group.learn(timed_from)
-    updates_before = sum(a.loop.updates for a in agents) / seeds
+    learn_together(agents, timed_from)
+    updates_before = sum(a.run.state.updates for a in agents) / seeds
     seconds = {"explore": 0.0, "evaluate": 0.0}
-    group._explore = timed(group._explore, seconds, "explore")
+    untimed_explore = offpolicy.explore_together
+    offpolicy.explore_together = timed(untimed_explore, seconds, "explore")
     # Training ends with one evaluation per seed (100 episodes), which is not training throughput.
     for agent in agents:
         agent.evaluate = timed(agent.evaluate, seconds, "evaluate")
     synchronize(device)
     start = time.perf_counter()
-    group.learn(samplings)
+    try:
+        learn_together(agents, samplings)
+    finally:
+        offpolicy.explore_together = untimed_explore
     synchronize(device)
     wall = time.perf_counter() - start - seconds["evaluate"]
-    updates = sum(a.loop.updates for a in agents) / seeds - updates_before
+    updates = sum(a.run.state.updates for a in agents) / seeds - updates_before
     for agent in agents:
         agent.close()
     timed_samplings = seeds * (samplings - timed_from)
@@ -86,15 +90,14 @@ def acting_rates(seeds: int, steps: int, device: str = "cpu", compile: bool = Fa
     agents = [SIAC(ENV, preset("l5-no-mixed"), seed=100 + s, device=device, eval_every=10**9, progress=False)
               for s in range(seeds)]
     obs = torch.randn((seeds, agents[0].obs_dim), generator=torch.Generator().manual_seed(0)).numpy()
-    policy = StackedPolicy(agents[0].net, agents[0].device, compile=compile).stack(agents)
+    policy = StackedPolicy(agents[0].net, compile=compile).stack([a.learner for a in agents])
 
     def one_by_one():
         for i, agent in enumerate(agents):
-            agent._policy_action(obs[i : i + 1], deterministic=False)
+            agent.learner.explore(torch.as_tensor(obs[i : i + 1], device=device), agent.run.exploration_noise()).cpu()
 
     def together():
-        noise = [torch.randn((1, a.act_dim), generator=a.act_generator, device=device) for a in agents]
-        policy.sample(obs, torch.cat(noise))
+        policy.explore(obs, torch.cat([a.run.exploration_noise() for a in agents]))
 
     rates = {}
     for name, fn in (("one_by_one", one_by_one), ("stacked", together)):
@@ -111,13 +114,11 @@ def acting_rates(seeds: int, steps: int, device: str = "cpu", compile: bool = Fa
 
 def batched_update_rate(seeds: int, batch_size: int, updates: int, device: str = "cpu", **overrides) -> float:
     """Seed-updates/s of the vectorised update of ``seeds`` seeds (random data, the first calls untimed)."""
-    from siac.algos.siac.learner import siac_update_many, stack_states
     from siac.core.types import Batch
 
     cfg = dataclasses.replace(preset("l5-no-mixed"), **overrides)
     agents = [SIAC(ENV, cfg, seed=100 + s, device=device, eval_every=10**9, progress=False) for s in range(seeds)]
-    learner = agents[0].learner
-    stacked = stack_states([a.learner.state for a in agents])
+    group = agents[0].learner.group([a.learner for a in agents])
     gen = torch.Generator(device=device).manual_seed(0)
     obs_dim, act_dim = agents[0].obs_dim, agents[0].act_dim
 
@@ -126,14 +127,13 @@ def batched_update_rate(seeds: int, batch_size: int, updates: int, device: str =
 
     batch = Batch(rand(obs_dim), rand(act_dim).clamp(-1, 1), rand(), rand(obs_dim),
                   torch.zeros((seeds, batch_size), device=device))
-    noise_next, noise_pi = rand(act_dim), rand(act_dim)
-    gradients = learner.gradients_many()
+    noise = torch.randn((seeds, 2, batch_size, act_dim), generator=gen, device=device)
     for _ in range(3):
-        siac_update_many(learner.net, stacked, batch, noise_next, noise_pi, learner.hp, gradients)
+        group.update(batch, noise)
     synchronize(device)
     start = time.perf_counter()
     for _ in range(updates):
-        siac_update_many(learner.net, stacked, batch, noise_next, noise_pi, learner.hp, gradients)
+        group.update(batch, noise)
     synchronize(device)
     for agent in agents:
         agent.close()

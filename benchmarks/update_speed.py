@@ -26,7 +26,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from siac.algos.siac.agent import SIAC
 from siac.algos.siac.config import preset
-from siac.algos.siac.learner import SIACLearner, UpdateHyper, siac_update_many, stack_states
+from siac.algos.siac.learner import SIACLearner, UpdateHyper
 from siac.algos.siac.networks import IntegratedNetwork
 from siac.algos.siac.schedule import growth_schedule
 from siac.core.types import Batch
@@ -132,10 +132,10 @@ def execution_rates(updates: int, names: list[str]) -> dict[str, dict]:
         results[name] = {}
         for n, (batch, noise) in inputs.items():
             start = time.perf_counter()
-            learners[name].update(batch, noise[0], noise[1])
+            learners[name].update(batch, noise)
             results[name][f"first_update_s_N{n}"] = time.perf_counter() - start
     for n, (batch, noise) in inputs.items():
-        seconds = alternate({name: (lambda lr=learner, b=batch, e=noise: lr.update(b, e[0], e[1]))
+        seconds = alternate({name: (lambda lr=learner, b=batch, e=noise: lr.update(b, e))
                              for name, learner in learners.items()}, updates)
         for name in names:
             results[name][n] = 1.0 / seconds[name]
@@ -158,7 +158,7 @@ def update_and_gemm_rates(learner: SIACLearner, n: int, calls: list[tuple[int, i
 
     def update():
         batch, noise = inputs[next(counter) % len(inputs)]
-        learner.update(batch, noise[0], noise[1])
+        learner.update(batch, noise)
 
     def gemms():
         for a, b, out in operands:
@@ -179,16 +179,16 @@ def seed_group_rates(n: int, updates: int, groups: tuple[int, ...]) -> dict[int,
             learners.append(make_learner()[1])
         gen = torch.Generator().manual_seed(2)
         batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
-        stacked = stack_states([learner.state for learner in learners])
+        group = learners[0].group(learners)
         many = Batch(*(x.expand(seeds, *x.shape).contiguous() for x in batch))
-        nn_, npi = (noise[i].expand(seeds, n, ACT).contiguous() for i in (0, 1))
+        many_noise = noise.expand(seeds, *noise.shape).contiguous()
 
         def sequential(learners=learners, batch=batch, noise=noise):
             for learner in learners:
-                learner.update(batch, noise[0], noise[1])
+                learner.update(batch, noise)
 
-        def batched(first=learners[0], stacked=stacked, many=many, nn_=nn_, npi=npi):
-            siac_update_many(first.net, stacked, many, nn_, npi, first.hp)
+        def batched(group=group, many=many, many_noise=many_noise):
+            group.update(many, many_noise)
 
         seconds = alternate({"sequential": sequential, "batched": batched}, updates)
         results[seeds] = {"sequential_seed_updates_per_s": seeds / seconds["sequential"],
@@ -199,12 +199,12 @@ def seed_group_rates(n: int, updates: int, groups: tuple[int, ...]) -> dict[int,
 def acting_rate(steps: int) -> dict[str, float]:
     """Environment steps/s of the exploration phase: one observation -> one action -> env.step -> buffer."""
     agent = SIAC("LunarLanderContinuous-v3", preset("l5-no-mixed"), seed=100, progress=False)
-    runner = agent.runner
+    runner = agent.run.runner
     start = time.perf_counter()
     policy_time = 0.0
     for _ in range(steps):
         t0 = time.perf_counter()
-        action = agent._policy_action(runner.current_obs()[None], deterministic=False)[0]
+        action = agent.run.act()
         policy_time += time.perf_counter() - t0
         transition = runner.step(action)
         agent.buffer.add(transition.obs, transition.action, transition.reward, transition.next_obs,
@@ -260,11 +260,11 @@ def main() -> None:
         gen = torch.Generator().manual_seed(1)
         batch, noise = random_batch(n, gen), torch.randn(2, n, ACT, generator=gen)
         with FlopCounterMode(display=False) as counter:
-            learner.update(batch, noise[0], noise[1])
+            learner.update(batch, noise)
         counted = counter.get_total_flops()
         recorder = GemmRecorder()
         with recorder:
-            learner.update(batch, noise[0], noise[1])
+            learner.update(batch, noise)
         rate, gemm_rate = update_and_gemm_rates(learner, n, recorder.calls, args.updates)
         rates[n] = rate
         ratio = rate / gemm_rate

@@ -364,12 +364,12 @@ def train_runs(runs: Sequence[OffPolicyRun], total_steps: int,
             for run in running:
                 if run.state.phase == "warmup":
                     run.warmup(total_steps)
-            _explore_together([r for r in running if r.state.phase == "explore" and r.state.env_steps < total_steps],
+            explore_together([r for r in running if r.state.phase == "explore" and r.state.env_steps < total_steps],
                               total_steps, actor)
-            _update_together([r for r in running if r.state.phase == "update"])
+            update_together([r for r in running if r.state.phase == "update"])
 
 
-def _explore_together(runs: list[OffPolicyRun], total_steps: int, actor: GroupActor | None) -> None:
+def explore_together(runs: list[OffPolicyRun], total_steps: int, actor: GroupActor | None) -> None:
     """Part I for every exploring seed at once: rounds run step by step side by side, each seed's action
     drawn exactly as :meth:`OffPolicyRun.act` draws it (its round ends when its own T steps are done)."""
     if len(runs) <= 1 or actor is None:
@@ -399,7 +399,7 @@ def _explore_together(runs: list[OffPolicyRun], total_steps: int, actor: GroupAc
         run.end_exploration()
 
 
-def _update_together(runs: list[OffPolicyRun]) -> None:
+def update_together(runs: list[OffPolicyRun]) -> None:
     """Part II: the seeds whose update phases have the same shape are updated together."""
     groups: dict[tuple[int, int, Any], list[OffPolicyRun]] = {}
     for run in runs:
