@@ -22,13 +22,41 @@ import torch
 from .errors import CheckpointError
 
 FORMAT = "siac-checkpoint"
-FORMAT_VERSION = 1
-"""The layout :func:`save_checkpoint` writes. Version 1: the agent's payload (``algo``, ``config``, the
-context's ``task``, ``clock`` and ``evaluations``, the algorithm's state) beside ``format`` and
-``format_version``."""
+FORMAT_VERSION = 2
+"""The layout :func:`save_checkpoint` writes: the agent's payload (``algo``, ``config``, the context's
+``task``, ``clock`` and ``evaluations``, the algorithm's state) beside ``format`` and ``format_version``.
+Version 2: an off-policy agent's state is the shared loop's (``loop``, ``learner``, ``hooks``, ``runner``,
+``rng``, ``buffer``), its algorithm's additions to the rounds under ``hooks``."""
 
-UPGRADES: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {}
-"""``UPGRADES[v]`` turns a version-``v`` document into a version ``v + 1`` one (none yet: 1 is the first)."""
+#: Version 1's SIAC loop-state fields that version 2 keeps with SIAC's round hooks.
+_SIAC_HOOK_FIELDS = ("exploration_reward", "best_exploration_reward", "rho", "low_reliability_rounds",
+                     "round_helper_steps", "helper_update_due")
+
+
+def _siac_loop_to_hooks(document: dict[str, Any]) -> dict[str, Any]:
+    """Version 1 -> 2: SIAC's R, R*, phi*, rho, the helper and its stream move from the loop to the hooks;
+    a version-1 checkpoint without a ``clock`` kept the schedule inside its loop state."""
+    if document.get("algo") != "siac":
+        return document
+    document = dict(document)
+    loop = dict(document["loop"])
+    if "clock" not in document:
+        document["clock"] = {k: loop.pop(k) for k in ("next_eval_at", "last_eval_at", "last_checkpoint_at",
+                                                       "wall_time_s") if k in loop}
+    hooks = {k: loop.pop(k) for k in _SIAC_HOOK_FIELDS}
+    rng = dict(document["rng"])
+    hooks.update(best_params=document.pop("best_params"), helper=document.pop("helper"),
+                 helper_rng=rng.pop("helper"))
+    # Version 1 logged a row at every round's end: the last one was before this round's samplings.
+    this_round = {"warmup": loop["env_steps"], "explore": loop["round_step"], "update": loop["round_length"]}
+    loop.update(logged_at=loop["env_steps"] - this_round[loop["phase"]] - hooks["round_helper_steps"],
+                metric_updates=0)
+    document.update(loop=loop, hooks=hooks, rng=rng)
+    return document
+
+
+UPGRADES: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {1: _siac_loop_to_hooks}
+"""``UPGRADES[v]`` turns a version-``v`` document into a version ``v + 1`` one."""
 
 
 def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:

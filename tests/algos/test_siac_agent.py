@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from siac import SIAC, SIACConfig
+from siac import SIAC, SIACConfig, preset
 from siac.core.checkpoint import load_checkpoint
 from siac.core.errors import CheckpointError, NonFiniteLossError, RunDirectoryError
 
@@ -252,3 +252,22 @@ def test_custom_env_through_module_form():
                  progress=False)
     agent.learn(114)
     assert agent.env_steps == 114
+
+
+def test_a_version_1_checkpoint_resumes_exactly_like_a_current_one(tmp_path):
+    """tests/data/checkpoint-v1-siac-l5.pt was written by the code before the shared off-policy loop (format
+    version 1: R, R* and phi* in the loop state) after 264 samplings of this configuration."""
+    cfg = preset("l5", width=16, warmup_steps=64, round_steps=50, iterations=10, batch_size=16, buffer_size=2048,
+                 kappa=1.0, helper_hidden_sizes=(16, 16), helper_fit_steps=10, helper_buffer_size=64)
+    old = SIAC.load(REPO / "tests" / "data" / "checkpoint-v1-siac-l5.pt", progress=False)
+    assert old.config == cfg.validate()
+    fresh = SIAC("Pendulum-v1", cfg, seed=3, eval_every=150, eval_episodes=1, progress=False)
+    fresh.learn(264)
+    assert_same_state(old, fresh)
+    assert old.rounds.state_dict()["exploration_reward"] == fresh.rounds.state_dict()["exploration_reward"]
+    # Both resume from a checkpoint (a resumed run starts a fresh episode), so they go on identically.
+    current = SIAC.load(fresh.save(tmp_path / "current.pt", include_buffer=True), progress=False)
+    old.learn(500)
+    current.learn(500)
+    assert_same_state(old, current)
+    assert old.helper.samples == current.helper.samples > 0
