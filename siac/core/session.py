@@ -97,10 +97,8 @@ def summarise(agent: SessionAgent, commit: str | None = None) -> dict[str, Any]:
 
 
 class TrainingSession:
-    def __init__(self, agent: SessionAgent, total_steps: int, progress_fields: list[str], *,
-                 title: str | None = None):
+    def __init__(self, agent: SessionAgent, total_steps: int, progress_fields: list[str]):
         self.agent, self.total_steps, self.progress_fields = agent, total_steps, progress_fields
-        self.title = title
         self._interrupt = GracefulInterrupt()
         self.last_eval: EvalResult | None = None
         self.commit = git_commit()  # the code that runs now, not whatever is checked out at the end
@@ -219,6 +217,6 @@ class TrainingSession:
         if ctx.evaluations:
             from .plotting import plot_learning_curve
 
-            title = self.title or f"{agent.algo.upper()} on {ctx.task.name} (seed {ctx.seed})"
+            title = f"{agent.algo.upper()} on {ctx.task.name} (seed {ctx.seed})"
             plot_learning_curve(ctx.run_dir.read_evaluations(), ctx.run_dir.curve_path, title=title,
                                 target=ctx.task.target_return)

@@ -27,6 +27,7 @@ from .losses import (
     actor_objective,
     adaptive_objective,
     critic_loss,
+    reliability,
     reliability_update,
     soft_td_target,
     temperature_loss,
@@ -75,10 +76,10 @@ def compute_loss_terms(
     params: Params,
     log_alpha: torch.Tensor,
     target_params: Params,
+    loss_average: torch.Tensor,
     batch: Batch,
     target: torch.Tensor,
     noise_pi: torch.Tensor,
-    loss_average: torch.Tensor,
     hp: UpdateHyper,
 ) -> LossTerms:
     """Lines 31-33: L on the critic path, lambda from L before the step, J on the actor path.
@@ -120,9 +121,9 @@ class LearnerState:
     loss_average: torch.Tensor  # L-bar, a 0-d tensor so that the update needs no host value
 
 
-def _objective(params, log_alpha, net, target_params, batch, target, noise_pi, loss_average, hp):
-    terms = compute_loss_terms(net, params, log_alpha, target_params, batch, target, noise_pi,
-                               loss_average, hp)
+def _objective(net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp):
+    """Z + the temperature loss (what the step descends), with the terms as auxiliary output."""
+    terms = compute_loss_terms(net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp)
     total = adaptive_objective(terms.critic, terms.actor, terms.reliability) + terms.temperature
     return total, terms
 
@@ -147,8 +148,8 @@ def loss_gradients(
     (phi, log alpha). No side effects, so it can be vectorised over seeds or compiled."""
     alpha = log_alpha.exp().detach()
     target = compute_target(net, target_params, batch, noise_next, alpha, hp.gamma)
-    return grad(_objective, argnums=(0, 1), has_aux=True)(
-        params, log_alpha, net, target_params, batch, target, noise_pi, loss_average, hp)
+    return grad(_objective, argnums=(1, 2), has_aux=True)(
+        net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp)
 
 
 def loss_gradients_many(net, params, log_alpha, target_params, loss_average, batch, noise_next, noise_pi, hp):
@@ -250,7 +251,7 @@ class SIACLearner:
     def reliability(self) -> float:
         if self.hp.reliability_override is not None:
             return self.hp.reliability_override
-        return math.exp(-float(self.state.loss_average) ** 2)
+        return reliability(float(self.state.loss_average))
 
     # -- what the off-policy loop drives (siac.core.offpolicy.OffPolicyLearner) ------------------------
     @torch.no_grad()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -36,6 +38,14 @@ def critic_loss(q1: torch.Tensor, q2: torch.Tensor, target: torch.Tensor) -> tor
     return 0.5 * (smooth_l1(target - q1).mean() + smooth_l1(target - q2).mean())
 
 
+def reliability(loss_average: torch.Tensor | float) -> torch.Tensor | float:
+    """lambda = exp(-L-bar^2) of Eq. (7): a tensor inside the update, a Python float (double precision) for
+    logging and the warnings."""
+    if isinstance(loss_average, torch.Tensor):
+        return torch.exp(-loss_average.square())
+    return math.exp(-loss_average**2)
+
+
 def reliability_update(
     loss_average: torch.Tensor, loss: torch.Tensor, tau: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -45,7 +55,7 @@ def reliability_update(
     Returns (new L-bar, lambda).
     """
     new_average = tau * loss + (1.0 - tau) * loss_average
-    return new_average, torch.exp(-new_average.square())
+    return new_average, reliability(new_average)
 
 
 def actor_objective(
