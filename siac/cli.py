@@ -15,14 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Generic, TypeVar
 
-import torch
 import tyro
 
-from siac.algos.registry import ALGORITHMS, get_algorithm, train_together
+from siac.algos.registry import ALGORITHMS, get_algorithm
 from siac.algos.siac.config import DEFAULT_PRESET, SIACConfig
 from siac.core.checkpoint import load_checkpoint
 from siac.core.errors import NonFiniteLossError, UserError
 from siac.core.rundir import RunDirectory
+from siac.run import RunSettings, RunSpec, run_directory, train_seeds
 
 ConfigT = TypeVar("ConfigT")
 
@@ -36,6 +36,8 @@ class TrainCommand(Generic[ConfigT]):
     'module:EnvId' to import the module that registers a custom environment."""
     config: Annotated[ConfigT, tyro.conf.OmitArgPrefixes]
     """Hyperparameters of the algorithm (defaults from --preset)."""
+    settings: Annotated[RunSettings, tyro.conf.OmitArgPrefixes]
+    """How the run is carried out and recorded."""
     algo: str = "siac"
     """Algorithm: siac, ppo or a2c (`siac train --algo ppo --help` lists its hyperparameters)."""
     preset: str = DEFAULT_PRESET
@@ -52,22 +54,19 @@ class TrainCommand(Generic[ConfigT]):
     out: Path | None = None
     """Run directory (default: runs/<env>/<algo>-<preset>-seed<seed>). An existing run of the same
     configuration is resumed from its last checkpoint."""
-    target: float | None = None
-    """Target return for the sample complexity (default: the task's Table I value, if any)."""
-    eval_every: int = 10_000
-    """Evaluate every this many environment samplings (at the end of the round that crosses it)."""
-    eval_episodes: int | None = None
-    """Episodes per evaluation (default: the task's, 100; 500 for BipedalWalkerHardcore)."""
-    checkpoint_every: int = 10_000
-    """Write a checkpoint every this many environment samplings."""
-    device: str = "cpu"
-    """Torch device: cpu or cuda."""
-    threads: int | None = None
-    """Torch CPU threads (default: torch's choice)."""
-    progress: bool = True
-    """Show a progress bar."""
-    tensorboard: bool = False
-    """Also write TensorBoard logs to <out>/tensorboard."""
+
+    def specs(self, preset_config: object) -> list[RunSpec]:
+        """The runs this command asks for: one, or one per seed of ``--seeds``. The overrides are the
+        hyperparameters whose values differ from ``preset_config``, the preset's configuration."""
+        overrides = {f.name: getattr(self.config, f.name) for f in dataclasses.fields(self.config)
+                     if not _same(getattr(self.config, f.name), getattr(preset_config, f.name))}
+        spec = RunSpec(env=self.env, algo=self.algo, preset=self.preset, overrides=overrides, seed=self.seed,
+                       total_steps=self.total_steps, out=self.out, **dataclasses.asdict(self.settings))
+        return [spec] if self.seeds is None else spec.for_seeds(parse_seeds(self.seeds))
+
+
+def _same(a: object, b: object) -> bool:
+    return type(a) is type(b) and a == b
 
 
 @dataclass
@@ -138,32 +137,12 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def _default_out(args: TrainCommand, seed: int) -> Path:
-    return Path("runs") / args.env.replace(":", "_").replace("/", "_") / f"{args.algo}-{args.preset}-seed{seed}"
-
-
-def train(args: TrainCommand) -> int:
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
-    algorithm = get_algorithm(args.algo)
-    seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
-    outs = [(args.out / f"seed{s}" if args.out else _default_out(args, s)) if args.seeds is not None
-            else (args.out or _default_out(args, s)) for s in seeds]
-    agents = [algorithm.agent_class(
-        args.env, args.config, seed=s, device=args.device, target_return=args.target,
-        eval_every=args.eval_every, eval_episodes=args.eval_episodes, run_dir=out,
-        checkpoint_every=args.checkpoint_every, progress=args.progress and i == 0, tensorboard=args.tensorboard,
-    ) for i, (s, out) in enumerate(zip(seeds, outs, strict=True))]
-    print(f"training {args.algo} ({args.preset}) on {agents[0].task.name}, seed(s) {', '.join(map(str, seeds))}, "
-          f"{agents[0].trainable_params:,} parameters each -> {', '.join(map(str, outs))}", file=sys.stderr)
-    try:
-        train_together(algorithm, agents, args.total_steps)
-    finally:
-        for agent in agents:
-            agent.close()
-    for agent, out in zip(agents, outs, strict=True):
-        print(one_line_summary(agent.summary()))
-        print(f"learning curve: {RunDirectory(out).curve_path}")
+def train(args: TrainCommand, preset_config: object) -> int:
+    specs = args.specs(preset_config)
+    summaries = train_seeds(specs)
+    for spec, summary in zip(specs, summaries, strict=True):
+        print(one_line_summary(summary))
+        print(f"learning curve: {RunDirectory(run_directory(spec)).curve_path}")
     return 0
 
 
@@ -257,13 +236,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if name == "train":
             algorithm, preset_name, default_cfg = _algorithm_and_preset(rest)
-            defaults = TrainCommand(env="", config=default_cfg, algo=algorithm.name, preset=preset_name)
+            defaults = TrainCommand(env="", config=default_cfg, settings=RunSettings(), algo=algorithm.name,
+                                    preset=preset_name)
             args = tyro.cli(TrainCommand[algorithm.config_class], args=rest, default=defaults, prog="siac train")
             if not args.env:
                 raise UserError("--env is required")
-            args.config.validate()
-            if getattr(args.config, "algorithm", args.algo) != args.algo:
-                raise UserError(f"--algorithm {args.config.algorithm} contradicts --algo {args.algo}")
+            return train(args, default_cfg)
         elif name == "params":
             from siac.algos.siac.config import preset
 

@@ -73,6 +73,9 @@ class AgentContext:
         self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
         self.clock = RunClock(next_eval_at=self.eval_every)
         self.evaluations: list[dict[str, float]] = []
+        #: Further entries of config.yaml from whoever set the run up (:func:`siac.run.train` records the
+        #: run settings the agent does not know, such as the preset and the thread count).
+        self.recorded: dict[str, Any] = {}
         self._evaluator: Evaluator | None = None
 
     def evaluate(self, policy: Callable[[np.ndarray], np.ndarray], n_episodes: int | None = None) -> EvalResult:
@@ -88,7 +91,7 @@ class AgentContext:
     def run_config(self, algo: str, total_steps: int | None, algo_config: dict[str, Any]) -> dict[str, Any]:
         """What config.yaml holds: everything needed to rerun the training."""
         return {
-            "algo": algo, "env_id": self.task.name, "gym_id": self.task.gym_id,
+            "algo": algo, **self.recorded, "env_id": self.task.name, "gym_id": self.task.gym_id,
             "make_kwargs": dict(self.task.make_kwargs), "seed": self.seed, "device": str(self.device),
             "target_return": self.task.target_return, "eval_every": self.eval_every,
             "eval_episodes": self.eval_episodes, "checkpoint_every": self.checkpoint_every,

@@ -59,7 +59,7 @@ EVALUATION_FIELDS = ["env_steps", "mean_return", "std_return", "n_episodes", "wa
 EVALUATION_SCALARS = EVALUATION_FIELDS[:5]
 _INT_COLUMNS = {"env_steps", "n_episodes"}
 #: Keys of config.yaml that may differ when a run is resumed (extending a run is allowed).
-RESUMABLE_KEYS = {"total_steps", "progress", "tensorboard", "video"}
+RESUMABLE_KEYS = {"total_steps", "progress", "tensorboard", "threads", "video"}
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
