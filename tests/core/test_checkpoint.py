@@ -18,7 +18,7 @@ def write_document(path, **document):
 def test_a_checkpoint_records_its_format_and_version(tmp_path):
     path = save_checkpoint({"algo": "siac", "x": torch.ones(2)}, tmp_path / "c.pt")
     raw = torch.load(path, weights_only=True)
-    assert raw["format"] == FORMAT and raw["format_version"] == FORMAT_VERSION == 1
+    assert raw["format"] == FORMAT and raw["format_version"] == FORMAT_VERSION == 2
     loaded = load_checkpoint(path, algo="siac")
     assert torch.equal(loaded["x"], torch.ones(2)) and loaded["format_version"] == FORMAT_VERSION
 
