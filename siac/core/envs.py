@@ -23,11 +23,13 @@ import numpy as np
 from gymnasium import spaces
 
 from siac.core.errors import ConfigError, EnvironmentSpecError
+from siac.core.spaces import ObservationSpec
 
 __all__ = [
     "TASKS",
     "TaskSpec",
     "check_spaces",
+    "env_spaces",
     "make_env",
     "register_task",
     "resolve_task",
@@ -206,17 +208,13 @@ def resolve_task(env_id: str, target: float | None = None, eval_episodes: int | 
     )
 
 
-def check_spaces(env: gymnasium.Env) -> tuple[int, int]:
-    """Check that SIAC can work with ``env``'s spaces and return ``(obs_dim, act_dim)``.
+def _env_name(env: gymnasium.Env) -> str:
+    return env.spec.id if env.spec is not None else type(env.unwrapped).__name__
 
-    The action space must be a 1-D float :class:`gymnasium.spaces.Box` with finite bounds; the
-    observation space must be a 1-D :class:`gymnasium.spaces.Box` (pixel observations come with the
-    pixel-encoder work).
 
-    Raises:
-        EnvironmentSpecError: A space is not supported.
-    """
-    name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+def _check_action_space(env: gymnasium.Env) -> int:
+    """``act_dim`` of a 1-D float Box action space with finite bounds, or a clear error."""
+    name = _env_name(env)
     act = env.action_space
     if not isinstance(act, spaces.Box):
         raise EnvironmentSpecError(
@@ -239,19 +237,59 @@ def check_spaces(env: gymnasium.Env) -> tuple[int, int]:
         raise EnvironmentSpecError(
             f"SIAC needs action bounds with high > low, but {name!r} has low={act.low}, high={act.high}"
         )
+    return int(act.shape[0])
 
+
+def _describe_space(obs: spaces.Space) -> str:
+    return f"{type(obs).__name__} of shape {obs.shape}" if isinstance(obs, spaces.Box) else str(obs)
+
+
+def env_spaces(env: gymnasium.Env) -> tuple[ObservationSpec, int]:
+    """Check that the data path can carry ``env``'s spaces and return ``(observation spec, act_dim)``.
+
+    The action space must be as :func:`check_spaces` says. The observation space must be a 1-D
+    :class:`gymnasium.spaces.Box` (its observations are stored as float32, whatever the space's dtype) or a
+    uint8 Box of two or more dimensions, an image (stored as uint8, converted to float by the network that
+    consumes it; no network of the project consumes images yet, so training on one stops with a clear
+    error when the network is built).
+
+    Raises:
+        EnvironmentSpecError: A space is not supported.
+    """
+    act_dim = _check_action_space(env)
+    obs = env.observation_space
+    if isinstance(obs, spaces.Box) and len(obs.shape) == 1:
+        return ObservationSpec.flat(int(obs.shape[0])), act_dim
+    if isinstance(obs, spaces.Box) and len(obs.shape) >= 2 and obs.dtype == np.uint8:
+        return ObservationSpec(tuple(obs.shape), "uint8"), act_dim
+    raise EnvironmentSpecError(
+        f"SIAC needs a 1-D Box observation space or a uint8 image Box, but {_env_name(env)!r} has "
+        f"{_describe_space(obs)}"
+    )
+
+
+def check_spaces(env: gymnasium.Env) -> tuple[int, int]:
+    """Check that SIAC's networks can work with ``env``'s spaces and return ``(obs_dim, act_dim)``.
+
+    The action space must be a 1-D float :class:`gymnasium.spaces.Box` with finite bounds; the
+    observation space must be a 1-D :class:`gymnasium.spaces.Box` (pixel observations come with the
+    pixel-encoder work; the data path already carries them, see :func:`env_spaces`).
+
+    Raises:
+        EnvironmentSpecError: A space is not supported.
+    """
+    act_dim = _check_action_space(env)
     obs = env.observation_space
     if not isinstance(obs, spaces.Box) or len(obs.shape) != 1:
-        what = f"{type(obs).__name__} of shape {obs.shape}" if isinstance(obs, spaces.Box) else str(obs)
         raise EnvironmentSpecError(
-            f"SIAC currently needs a 1-D Box observation space, but {name!r} has {what}; "
-            "pixel observations come with the pixel-encoder work"
+            f"SIAC currently needs a 1-D Box observation space, but {_env_name(env)!r} has "
+            f"{_describe_space(obs)}; pixel observations come with the pixel-encoder work"
         )
-    return int(obs.shape[0]), int(act.shape[0])
+    return int(obs.shape[0]), act_dim
 
 
 def make_env(spec: TaskSpec, *, render_mode: str | None = None) -> gymnasium.Env:
-    """Build the environment of ``spec`` and check its spaces with :func:`check_spaces`.
+    """Build the environment of ``spec`` and check its spaces with :func:`env_spaces`.
 
     The environment is built from ``spec.gym_id`` and ``spec.make_kwargs`` (so our task names never go
     through gymnasium's deprecated aliases). The environment is closed before any error is raised.
@@ -275,7 +313,7 @@ def make_env(spec: TaskSpec, *, render_mode: str | None = None) -> gymnasium.Env
             f"cannot build environment {spec.name!r}: module {ex.name!r} is not installed"
         ) from ex
     try:
-        check_spaces(env)
+        env_spaces(env)
     except BaseException:
         env.close()
         raise

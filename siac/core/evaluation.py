@@ -18,14 +18,16 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-from siac.core.envs import TaskSpec, check_spaces, make_env
+from siac.core.envs import TaskSpec, env_spaces, make_env
 
 __all__ = ["EvalResult", "Evaluator", "Policy", "record_video"]
 
 log = logging.getLogger(__name__)
 
 Policy = Callable[[np.ndarray], np.ndarray]
-"""Maps observations of shape ``(k, obs_dim)`` (float32) to actions of shape ``(k, act_dim)``."""
+"""Maps observations of shape ``(k, *obs_shape)`` to actions of shape ``(k, act_dim)``. The observations
+are in the dtype the data path stores them in (:func:`~siac.core.envs.env_spaces`): float32 for flat ones,
+uint8 for images."""
 
 
 @dataclass
@@ -50,7 +52,7 @@ class EvalResult:
 
 
 def _actions_for(policy: Policy, obs: np.ndarray, act_dim: int) -> np.ndarray:
-    """Call ``policy`` on ``obs`` (shape ``(k, obs_dim)``) and check the actions' shape."""
+    """Call ``policy`` on ``obs`` (shape ``(k, *obs_shape)``) and check the actions' shape."""
     actions = np.asarray(policy(obs))
     k = obs.shape[0]
     if actions.shape != (k, act_dim):
@@ -91,21 +93,23 @@ class Evaluator:
         self.max_parallel = int(max_parallel)
         self._envs: list[gymnasium.Env] = []
         self._act_dim = 0
+        self._obs_dtype = np.dtype(np.float32)
 
     def _ensure_envs(self) -> list[gymnasium.Env]:
         n = min(self.n_episodes, self.max_parallel)
         while len(self._envs) < n:
             env = make_env(self.spec)
             self._envs.append(env)
-            _, self._act_dim = check_spaces(env)
+            obs_spec, self._act_dim = env_spaces(env)
+            self._obs_dtype = obs_spec.numpy_dtype
         return self._envs
 
     def evaluate(self, policy: Policy) -> EvalResult:
         """Run ``n_episodes`` complete episodes with ``policy`` and return their returns and lengths.
 
-        ``policy`` is called once per time step with the stacked float32 observations of the episodes
-        still running in the current wave, shape ``(k, obs_dim)``, and must return actions of shape
-        ``(k, act_dim)`` already within the action bounds (they are not clipped here).
+        ``policy`` is called once per time step with the stacked observations of the episodes still
+        running in the current wave, shape ``(k, *obs_shape)`` (float32, or uint8 for images), and must
+        return actions of shape ``(k, act_dim)`` already within the action bounds (they are not clipped here).
         """
         start = time.perf_counter()
         envs = self._ensure_envs()
@@ -135,7 +139,7 @@ class Evaluator:
         obs = [env.reset(seed=self.seed + i)[0] for env, i in zip(envs, episodes, strict=True)]
         running = list(range(len(envs)))
         while running:
-            batch = np.stack([np.asarray(obs[j], dtype=np.float32) for j in running])
+            batch = np.stack([np.asarray(obs[j], dtype=self._obs_dtype) for j in running])
             actions = _actions_for(policy, batch, self._act_dim)
             still_running = []
             for row, j in enumerate(running):
@@ -194,8 +198,9 @@ def record_video(
     """Render one episode of ``policy`` on ``spec`` and write it as a video.
 
     The episode is reset with ``seed`` and runs until it ends or after ``max_steps`` steps. ``policy``
-    gets observations of shape ``(1, obs_dim)``. The video is written as mp4 to ``path`` (or as gif, to
-    ``path`` with suffix ``.gif``, if ``path`` ends in ``.gif`` or mp4 writing fails).
+    gets observations of shape ``(1, *obs_shape)``, as :class:`Evaluator` gives them. The video is written
+    as mp4 to ``path`` (or as gif, to ``path`` with suffix ``.gif``, if ``path`` ends in ``.gif`` or mp4
+    writing fails).
 
     Returns:
         The path written and the return of the steps that were run.
@@ -204,13 +209,13 @@ def record_video(
     path.parent.mkdir(parents=True, exist_ok=True)
     env = make_env(spec, render_mode="rgb_array")
     try:
-        _, act_dim = check_spaces(env)
+        obs_spec, act_dim = env_spaces(env)
         obs, _ = env.reset(seed=seed)
         frames = [np.asarray(env.render())]
         episode_return = 0.0
         steps = 0
         while max_steps is None or steps < max_steps:
-            batch = np.asarray(obs, dtype=np.float32)[None]
+            batch = np.asarray(obs, dtype=obs_spec.numpy_dtype)[None]
             action = _actions_for(policy, batch, act_dim)[0].astype(env.action_space.dtype, copy=False)
             obs, reward, terminated, truncated, _ = env.step(action)
             episode_return += float(reward)

@@ -11,6 +11,9 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from .envs import env_spaces
+from .spaces import ObservationSpec
+
 
 def episode_seed(base_seed: int, episode_index: int) -> int:
     """The reset seed of the n-th episode, derived from the run seed so that a resumed run can reproduce
@@ -41,10 +44,19 @@ class Transition:
 
 
 class EnvRunner:
-    """Steps one environment, resetting it when an episode ends, and records episode returns."""
+    """Steps one environment, resetting it when an episode ends, and records episode returns.
 
-    def __init__(self, env: gym.Env, seed: int, scaler: ActionScaler, history: int = 100):
+    Observations come out in the dtype of ``obs_spec`` (by default the environment's, see
+    :func:`~siac.core.envs.env_spaces`): float32 for flat observations, uint8 for images.
+    """
+
+    def __init__(self, env: gym.Env, seed: int, scaler: ActionScaler, history: int = 100,
+                 obs_spec: ObservationSpec | None = None):
+        if obs_spec is None:
+            obs_spec = env_spaces(env)[0]
         self.env, self.seed, self.scaler = env, seed, scaler
+        self.obs_spec = obs_spec
+        self.obs_dtype = obs_spec.numpy_dtype
         self.episodes_started = 0
         self.obs: np.ndarray | None = None
         self.episode_reset_seed: int | None = None  # the seed the current episode was reset with
@@ -58,7 +70,7 @@ class EnvRunner:
         self.episode_reset_seed = episode_seed(self.seed, self.episodes_started) if seed is None else int(seed)
         obs, _ = self.env.reset(seed=self.episode_reset_seed)
         self.episodes_started += 1
-        self.obs = np.asarray(obs, dtype=np.float32)
+        self.obs = np.asarray(obs, dtype=self.obs_dtype)
         self.episode_return = 0.0
         return self.obs
 
@@ -69,7 +81,7 @@ class EnvRunner:
         """Apply a policy-range action; the next call starts a new episode if this one ended."""
         obs = self.current_obs()
         next_obs, reward, terminated, truncated, _ = self.env.step(self.scaler.to_env(action))
-        next_obs = np.asarray(next_obs, dtype=np.float32)
+        next_obs = np.asarray(next_obs, dtype=self.obs_dtype)
         self.episode_return += float(reward)
         transition = Transition(obs, np.asarray(action, dtype=np.float32), float(reward), next_obs,
                                 bool(terminated), bool(truncated))

@@ -47,8 +47,8 @@ class OffPolicyLearner(Protocol):
     own: the loop passes the noise, drawn from the seed's streams."""
 
     def explore(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """Exploration actions in [-1, 1], shape (n, act_dim), for observations (n, ...) and standard normal
-        noise (n, act_dim)."""
+        """Exploration actions in [-1, 1], shape (n, act_dim), for observations (n, ...) in the replay
+        buffer's dtype (uint8 images unconverted) and standard normal noise (n, act_dim)."""
         ...
 
     def update_noise(self, batch_size: int, generator: torch.Generator) -> torch.Tensor:
@@ -247,7 +247,8 @@ class OffPolicyRun:
     @torch.no_grad()
     def act(self) -> np.ndarray:
         """The learner's exploration action for the current observation."""
-        obs = torch.as_tensor(self.runner.current_obs()[None], dtype=torch.float32, device=self.device)
+        obs = torch.as_tensor(self.runner.current_obs()[None], dtype=self.buffer.obs_spec.torch_dtype,
+                              device=self.device)
         return self.learner.explore(obs, self.exploration_noise()).cpu().numpy()[0]
 
     def explore_step(self, action: np.ndarray, total_steps: int) -> None:
@@ -387,7 +388,7 @@ def explore_together(runs: list[OffPolicyRun], total_steps: int, actor: GroupAct
         if not active:
             break
         # A seed whose round is over keeps zeros: reading its observation could start its next episode.
-        obs = np.zeros((len(runs), *first.buffer.obs_shape), dtype=np.float32)
+        obs = np.zeros((len(runs), *first.buffer.obs_shape), dtype=first.buffer.obs_dtype)
         noise = [idle] * len(runs)
         for i in active:
             obs[i] = runs[i].runner.current_obs()

@@ -1,5 +1,8 @@
 """A fixed-length on-policy rollout: what the behaviour policy did, with what it believed (log-probability,
-value), its GAE advantages, and minibatches of it. It knows no algorithm."""
+value), its GAE advantages, and minibatches of it. It knows no algorithm.
+
+Observations are stored in their :class:`~siac.core.spaces.ObservationSpec`'s shape and dtype (uint8 images
+stay uint8, in minibatches too); everything else is float32."""
 
 from __future__ import annotations
 
@@ -10,6 +13,7 @@ import numpy as np
 import torch
 
 from .returns import generalized_advantages
+from .spaces import ObservationSpec
 
 
 class RolloutBatch(NamedTuple):
@@ -22,10 +26,14 @@ class RolloutBatch(NamedTuple):
 
 
 class Rollout:
-    def __init__(self, length: int, obs_dim: int, act_dim: int, device: str | torch.device = "cpu"):
+    def __init__(self, length: int, obs: int | ObservationSpec, act_dim: int, device: str | torch.device = "cpu"):
+        """``obs``: the observations' spec, or an integer ``obs_dim`` for flat float32 ones."""
         self.length, self.device = length, torch.device(device)
+        self.obs_spec = spec = ObservationSpec.of(obs)
         z = lambda *shape: torch.zeros(shape, dtype=torch.float32, device=self.device)  # noqa: E731
-        self.obs, self.next_obs, self.sample = z(length, obs_dim), z(length, obs_dim), z(length, act_dim)
+        self.obs = torch.zeros((length, *spec.shape), dtype=spec.torch_dtype, device=self.device)
+        self.next_obs = torch.zeros((length, *spec.shape), dtype=spec.torch_dtype, device=self.device)
+        self.sample = z(length, act_dim)
         self.log_prob, self.value, self.next_value = z(length), z(length), z(length)
         self.reward, self.terminated, self.episode_end = z(length), z(length), z(length)
         self.advantages, self.returns = z(length), z(length)
@@ -42,8 +50,8 @@ class Rollout:
             next_obs: np.ndarray, terminated: bool, truncated: bool) -> None:
         """One transition; ``next_obs`` is the observation after it (the final one where an episode ended)."""
         i = self.size
-        self.obs[i] = torch.as_tensor(obs, dtype=torch.float32)
-        self.next_obs[i] = torch.as_tensor(next_obs, dtype=torch.float32)
+        self.obs[i] = torch.as_tensor(obs, dtype=self.obs.dtype)
+        self.next_obs[i] = torch.as_tensor(next_obs, dtype=self.obs.dtype)
         self.sample[i] = torch.as_tensor(sample, dtype=torch.float32)
         self.log_prob[i], self.value[i], self.reward[i] = log_prob, value, reward
         self.terminated[i] = float(terminated)
@@ -74,12 +82,18 @@ class Rollout:
                "episode_end", "advantages", "returns")
 
     def state_dict(self) -> dict:
+        """The stored transitions; the observation tensors keep their dtype."""
         return {"size": self.size, **{k: getattr(self, k)[: self.size].cpu().clone() for k in self._FIELDS}}
 
     def load_state_dict(self, state: dict) -> None:
         n = int(state["size"])
         if n > self.length:
             raise ValueError(f"rollout of {n} transitions does not fit a rollout of length {self.length}")
+        for key in ("obs", "next_obs"):
+            saved = state[key]
+            if tuple(saved.shape[1:]) != self.obs_spec.shape or saved.dtype != self.obs_spec.torch_dtype:
+                raise ValueError(f"rollout holds {saved.dtype} observations of shape {tuple(saved.shape[1:])} in the "
+                                 f"checkpoint, {self.obs_spec.torch_dtype} of shape {self.obs_spec.shape} here")
         for key in self._FIELDS:
             getattr(self, key)[:n] = state[key].to(self.device)
         self.size = n

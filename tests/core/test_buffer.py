@@ -12,7 +12,7 @@ def _fill(buffer: ReplayBuffer, n: int, start: int = 0) -> None:
 
 
 def test_wrap_around_overwrites_oldest_and_caps_size():
-    buffer = ReplayBuffer(4, obs_dim=2, act_dim=1)
+    buffer = ReplayBuffer(4, 2, act_dim=1)
     _fill(buffer, 6)
     assert len(buffer) == 4 and buffer.position == 2 and buffer.total_added == 6
     # slots 0, 1 hold transitions 4, 5; slots 2, 3 still hold 2, 3
@@ -22,7 +22,7 @@ def test_wrap_around_overwrites_oldest_and_caps_size():
 
 
 def test_sample_shapes_and_only_stored_rows():
-    buffer = ReplayBuffer(100, obs_dim=2, act_dim=1)
+    buffer = ReplayBuffer(100, 2, act_dim=1)
     _fill(buffer, 10)
     batch = buffer.sample(64, torch.Generator().manual_seed(0))
     assert batch.obs.shape == (64, 2) and batch.action.shape == (64, 1)
@@ -33,7 +33,7 @@ def test_sample_shapes_and_only_stored_rows():
 
 
 def test_sample_is_deterministic_under_a_generator():
-    buffer = ReplayBuffer(100, obs_dim=2, act_dim=1)
+    buffer = ReplayBuffer(100, 2, act_dim=1)
     _fill(buffer, 50)
     a = buffer.sample(8, torch.Generator().manual_seed(3)).reward
     b = buffer.sample(8, torch.Generator().manual_seed(3)).reward
@@ -46,7 +46,7 @@ def test_empty_buffer_refuses_to_sample():
 
 
 def test_truncated_transition_bootstraps_and_terminated_does_not():
-    buffer = ReplayBuffer(4, obs_dim=1, act_dim=1)
+    buffer = ReplayBuffer(4, 1, act_dim=1)
     # a time-limit cut is stored as not terminated; a true end as terminated
     buffer.add(np.zeros(1), np.zeros(1), 1.0, np.ones(1), terminated=False)  # truncated
     buffer.add(np.zeros(1), np.zeros(1), 1.0, np.ones(1), terminated=True)
@@ -57,15 +57,15 @@ def test_truncated_transition_bootstraps_and_terminated_does_not():
 
 
 def test_state_dict_round_trip_keeps_ring_position():
-    buffer = ReplayBuffer(8, obs_dim=2, act_dim=1)
+    buffer = ReplayBuffer(8, 2, act_dim=1)
     _fill(buffer, 11)
-    restored = ReplayBuffer(8, obs_dim=2, act_dim=1)
+    restored = ReplayBuffer(8, 2, act_dim=1)
     restored.load_state_dict(buffer.state_dict())
     assert (restored.size, restored.position, restored.total_added) == (8, 3, 11)
     for key in ("obs", "action", "reward", "next_obs", "terminated"):
         assert torch.equal(getattr(restored, key)[:8], getattr(buffer, key)[:8])
     with pytest.raises(ValueError, match="capacity"):
-        ReplayBuffer(16, obs_dim=2, act_dim=1).load_state_dict(buffer.state_dict())
+        ReplayBuffer(16, 2, act_dim=1).load_state_dict(buffer.state_dict())
 
 
 def test_sampling_work_does_not_grow_with_the_buffer_fill():
@@ -86,7 +86,7 @@ def test_sampling_work_does_not_grow_with_the_buffer_fill():
 
     largest = []
     for fill in (100, 50_000):
-        buffer = ReplayBuffer(50_000, obs_dim=4, act_dim=2)
+        buffer = ReplayBuffer(50_000, 4, act_dim=2)
         buffer.obs[:fill] = 0.0
         buffer.size = fill
         with Sizes() as sizes:

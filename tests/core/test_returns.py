@@ -35,7 +35,7 @@ def test_gae_with_lambda_one_is_the_discounted_return_minus_value():
 
 
 def test_rollout_advantages_bootstrap_from_each_transitions_own_next_observation():
-    rollout = Rollout(4, obs_dim=1, act_dim=1)
+    rollout = Rollout(4, 1, act_dim=1)
     # (obs, next_obs, terminated, truncated): mid-episode, cut by the time limit, terminated, rollout end
     steps = [(0.0, 1.0, False, False), (1.0, 5.0, False, True), (2.0, 3.5, True, False), (3.0, 1.0, False, False)]
     for obs, next_obs, terminated, truncated in steps:
