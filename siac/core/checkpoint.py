@@ -26,7 +26,9 @@ FORMAT_VERSION = 2
 """The layout :func:`save_checkpoint` writes: the agent's payload (``algo``, ``config``, the context's
 ``task``, ``clock`` and ``evaluations``, the algorithm's state) beside ``format`` and ``format_version``.
 Version 2: an off-policy agent's state is the shared loop's (``loop``, ``learner``, ``hooks``, ``runner``,
-``rng``, ``buffer``), its algorithm's additions to the rounds under ``hooks``."""
+``rng``, ``buffer``), its algorithm's additions to the rounds under ``hooks``. The context and the replay
+buffer record the observations as ``obs_shape`` and ``obs_dtype`` (flat ones also as ``obs_dim``); a file
+with only ``obs_dim`` had flat float32 observations and reads as such, so this needed no new version."""
 
 #: Version 1's SIAC loop-state fields that version 2 keeps with SIAC's round hooks.
 _SIAC_HOOK_FIELDS = ("exploration_reward", "best_exploration_reward", "rho", "low_reliability_rounds",

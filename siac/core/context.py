@@ -13,12 +13,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .envs import TaskSpec, check_spaces, make_env, resolve_task
+from .envs import TaskSpec, env_spaces, make_env, resolve_task
 from .errors import CheckpointError, ConfigError
 from .evaluation import EvalResult, Evaluator
 from .loop import ActionScaler
 from .rundir import RunDirectory
 from .session import RunClock
+from .spaces import ObservationSpec
 
 
 def task_from(env: str | TaskSpec | gym.Env, target_return: float | None) -> TaskSpec:
@@ -67,13 +68,19 @@ class AgentContext:
         self.eval_episodes = int(eval_episodes or self.task.eval_episodes)
         self.progress_enabled, self.tensorboard = progress, tensorboard
         self.env = env if isinstance(env, gym.Env) else make_env(self.task)
-        self.obs_dim, self.act_dim = check_spaces(self.env)
+        self.obs_spec, self.act_dim = env_spaces(self.env)
         self.scaler = ActionScaler(self.env.action_space)
         self.eval_seed = int(np.random.SeedSequence([self.seed, 7919]).generate_state(1)[0]) % 2**31
         self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
         self.clock = RunClock(next_eval_at=self.eval_every)
         self.evaluations: list[dict[str, float]] = []
         self._evaluator: Evaluator | None = None
+
+    @property
+    def obs_dim(self) -> int:
+        """The number of features of flat observations, for the networks that take a vector (an error for
+        images)."""
+        return self.obs_spec.flat_dim
 
     def evaluate(self, policy: Callable[[np.ndarray], np.ndarray], n_episodes: int | None = None) -> EvalResult:
         """The evaluation protocol: n episodes with ``policy`` (deterministic, env units) on separate
@@ -100,17 +107,18 @@ class AgentContext:
         return {
             "task": {"name": self.task.name, "gym_id": self.task.gym_id, "make_kwargs": dict(self.task.make_kwargs),
                      "target_return": self.task.target_return, "eval_episodes": self.task.eval_episodes},
-            "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
+            **self.obs_spec.state(), "act_dim": self.act_dim, "seed": self.seed,
             "eval_every": self.eval_every, "eval_episodes": self.eval_episodes,
             "checkpoint_every": self.checkpoint_every,
             "clock": dataclasses.asdict(self.clock), "evaluations": self.evaluations,
         }
 
     def restore(self, state: dict[str, Any]) -> None:
-        if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
+        saved = ObservationSpec.from_state(state)
+        if (saved, state["act_dim"]) != (self.obs_spec, self.act_dim):
             raise CheckpointError(
-                f"checkpoint is for obs_dim={state['obs_dim']}, act_dim={state['act_dim']}; this environment "
-                f"has obs_dim={self.obs_dim}, act_dim={self.act_dim}")
+                f"checkpoint is for {saved.describe()}, act_dim={state['act_dim']}; this environment "
+                f"has {self.obs_spec.describe()}, act_dim={self.act_dim}")
         self.clock = RunClock(**{**dataclasses.asdict(RunClock(next_eval_at=self.eval_every)), **state["clock"]})
         self.evaluations = list(state["evaluations"])
 

@@ -62,3 +62,50 @@ def test_literal_standard_normal_initialisation_explodes():
     q_default = IntegratedNetwork(8, 2, init="orthogonal").q_values(obs, act)[0]
     assert q_normal.abs().mean() > 1e3
     assert q_default.abs().mean() < 10
+
+
+def test_the_default_state_encoder_is_the_same_mlp_whether_given_obs_dim_or_a_spec():
+    from siac.core.spaces import ObservationSpec
+
+    torch.manual_seed(0)
+    by_dim = IntegratedNetwork(8, 2, width=32)
+    torch.manual_seed(0)
+    by_spec = IntegratedNetwork(ObservationSpec.flat(8), 2, width=32)
+    assert [n for n, _ in by_spec.state_encoder.named_parameters()] == ["0.weight", "0.bias", "2.weight", "2.bias"]
+    assert list(by_dim.state_dict()) == list(by_spec.state_dict())
+    assert all(torch.equal(a, b) for a, b in zip(by_dim.state_dict().values(), by_spec.state_dict().values(),
+                                                  strict=True))
+    assert by_spec.obs_dim == 8 and by_spec.state_encoder[0].in_features == 8
+
+
+def test_the_state_encoder_comes_from_a_factory_and_may_take_uint8_images():
+    from torch import nn
+
+    from siac.core.errors import ConfigError
+    from siac.core.spaces import ObservationSpec
+
+    image = ObservationSpec((3, 8, 8), "uint8")
+    with pytest.raises(ConfigError, match="image state encoder"):
+        IntegratedNetwork(image, 2, width=32)
+    calls = []
+
+    class Flatten(nn.Module):  # a stand-in for a pixel encoder: converts the images itself
+        def __init__(self, code_width: int):
+            super().__init__()
+            self.linear = nn.Linear(3 * 8 * 8, code_width)
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return self.linear(obs.flatten(1).float() / 255.0)
+
+    def factory(spec, width, code_width):
+        calls.append((spec, width, code_width))
+        return Flatten(code_width)
+
+    net = IntegratedNetwork(image, 2, width=32, encoder_factory=factory)
+    assert calls == [(image, 32, 16)]
+    obs = torch.randint(0, 256, (5, 3, 8, 8), dtype=torch.uint8)
+    mean, log_std = net.policy(obs)
+    q1, q2 = net.q_values(obs, torch.zeros(5, 2))
+    assert mean.shape == log_std.shape == (5, 2) and q1.shape == q2.shape == (5,)
+    (q1.sum() + mean.sum()).backward()
+    assert net.state_encoder.linear.weight.grad is not None and net.is_shared("state_encoder.linear.weight")

@@ -226,3 +226,12 @@ def test_the_off_policy_loop_acts_on_observations_in_the_buffers_dtype():
     assert actor.batches == [(np.dtype(np.uint8), (2, *SHAPE))] * 4
     assert all(r.buffer.size == 4 and r.state.phase == "update" for r in runs)
 
+
+@pytest.mark.parametrize("algo", ["siac", "ppo"])
+def test_agents_refuse_images_clearly_where_their_networks_are_built(algo):
+    if algo == "siac":
+        from siac import SIAC as Agent
+    else:
+        from siac.algos.ppo import PPO as Agent
+    with pytest.raises(ConfigError, match=r"flat observations.*uint8 observations of shape \(3, 8, 8\)"):
+        Agent(IMAGE_TASK, seed=0, progress=False)

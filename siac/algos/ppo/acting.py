@@ -17,7 +17,7 @@ def rollout_step(policy: GaussianPolicy, value_fn: ValueFunction, runner: EnvRun
     with the sample's action, and add the transition to ``rollout`` while it has room. Returns the transition."""
     obs = runner.current_obs()
     with torch.no_grad():
-        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=rollout.device)[None]
+        obs_t = torch.as_tensor(obs, dtype=rollout.obs.dtype, device=rollout.device)[None]
         mean, log_std, sample = policy.sample(obs_t, generator)
         log_prob = float(policy.log_prob(mean, log_std, sample))
         value = float(value_fn(obs_t))

@@ -68,15 +68,17 @@ class PPO:
             eval_episodes=eval_episodes, run_dir=run_dir, checkpoint_every=checkpoint_every, progress=progress,
             tensorboard=tensorboard)
         self.task, self.env, self.device = ctx.task, ctx.env, ctx.device
+        self.obs_spec = ctx.obs_spec
         init_seed, act_seed, update_seed, env_seed = seed_streams(ctx.seed, 4)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(init_seed)
+            # The networks are MLPs: ctx.obs_dim is a clear error for image observations.
             self.policy = GaussianPolicy(
                 ctx.obs_dim, ctx.act_dim, cfg.hidden_sizes, cfg.activation, squash=cfg.policy == "tanh-gaussian",
                 state_log_std=cfg.log_std == "state", log_std_init=cfg.log_std_init).to(self.device)
             self.value_fn = ValueFunction(ctx.obs_dim, cfg.hidden_sizes, cfg.activation).to(self.device)
         self.learner = PPOLearner(self.policy, self.value_fn, cfg)
-        self.rollout = Rollout(cfg.rollout_steps, ctx.obs_dim, ctx.act_dim, self.device)
+        self.rollout = Rollout(cfg.rollout_steps, ctx.obs_spec, ctx.act_dim, self.device)
         self.runner = EnvRunner(self.env, env_seed % 2**31, ctx.scaler)
         self.act_generator = torch.Generator(device=self.device).manual_seed(act_seed)
         self.update_generator = torch.Generator(device=self.device).manual_seed(update_seed)
@@ -104,8 +106,8 @@ class PPO:
     @torch.no_grad()
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action(s) in the environment's units for one observation or a batch."""
-        obs = np.asarray(obs, dtype=np.float32)
-        single = obs.ndim == 1
+        obs = np.asarray(obs, dtype=self.obs_spec.numpy_dtype)
+        single = obs.ndim == len(self.obs_spec.shape)
         obs_t = torch.as_tensor(obs[None] if single else obs, device=self.device)
         if deterministic:
             action = self.policy.deterministic(obs_t)

@@ -76,7 +76,7 @@ class SIAC:
             eval_episodes=eval_episodes, run_dir=run_dir, checkpoint_every=checkpoint_every, progress=progress,
             tensorboard=tensorboard)
         self.task, self.env, self.device = ctx.task, ctx.env, ctx.device
-        self.obs_dim, self.act_dim, self.scaler = ctx.obs_dim, ctx.act_dim, ctx.scaler
+        self.obs_spec, self.act_dim, self.scaler = ctx.obs_spec, ctx.act_dim, ctx.scaler
         (init_seed, act_seed, update_seed, warmup_seed, env_seed, helper_init_seed, helper_seed,
          helper_env_seed) = seed_streams(ctx.seed, 8)
         with torch.random.fork_rng(devices=[]):
@@ -97,14 +97,14 @@ class SIAC:
                 buffer_size=cfg.helper_buffer_size, fit_steps=cfg.helper_fit_steps,
                 fit_batch_size=cfg.helper_fit_batch_size, fit_lr=cfg.helper_fit_lr, gamma=cfg.gamma)
             helper_runner = EnvRunner(make_env(self.task), helper_env_seed % 2**31, self.scaler)
-            self.helper = MixedExplorationHelper(self.obs_dim, self.act_dim, helper_runner, settings, self.device,
+            self.helper = MixedExplorationHelper(self.obs_spec, self.act_dim, helper_runner, settings, self.device,
                                                  helper_init_seed)
         self.rounds = SIACRounds(cfg, self.learner, self.helper,
                                  torch.Generator(device=self.device).manual_seed(helper_seed))
         # Explicit random streams: acting noise, update noise and sampling, warm-up actions.
         self.run = OffPolicyRun(
             runner=EnvRunner(self.env, env_seed % 2**31, self.scaler),
-            buffer=ReplayBuffer(cfg.buffer_size, self.obs_dim, self.act_dim, self.device),
+            buffer=ReplayBuffer(cfg.buffer_size, self.obs_spec, self.act_dim, self.device),
             learner=self.learner,
             settings=LoopSettings(warmup_steps=cfg.warmup_steps, round_steps=cfg.round_steps,
                                   iterations=cfg.iterations, batch_size=cfg.batch_size,
@@ -117,13 +117,18 @@ class SIAC:
         )
 
     @property
+    def obs_dim(self) -> int:
+        """The number of features of flat observations (an error for images)."""
+        return self.obs_spec.flat_dim
+
+    @property
     def seed(self) -> int:
         return self.ctx.seed
 
     def _build_network(self) -> IntegratedNetwork:
         cfg = self.config
         return IntegratedNetwork(
-            self.obs_dim, self.act_dim, width=cfg.width, internal_layers=cfg.internal_layers,
+            self.obs_spec, self.act_dim, width=cfg.width, internal_layers=cfg.internal_layers,
             internal=cfg.internal, activation=cfg.activation, combine=cfg.combine, layout=cfg.layout,
             init=cfg.init, log_std_min=cfg.log_std_min, log_std_max=cfg.log_std_max,
         )
@@ -146,12 +151,15 @@ class SIAC:
 
     # -- acting ------------------------------------------------------------------------------------
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Action(s) in the environment's units for one observation (obs_dim,) or a batch (n, obs_dim).
-        Stochastic actions draw their noise from this agent's acting stream."""
-        obs = np.asarray(obs, dtype=np.float32)
-        single = obs.ndim == 1
-        if obs.shape[-1] != self.obs_dim:
-            raise ValueError(f"observation has {obs.shape[-1]} features, the agent expects {self.obs_dim}")
+        """Action(s) in the environment's units for one observation (shape ``obs_spec.shape``) or a batch
+        (n, ...). Stochastic actions draw their noise from this agent's acting stream."""
+        spec = self.obs_spec
+        obs = np.asarray(obs, dtype=spec.numpy_dtype)
+        single = obs.ndim == len(spec.shape)
+        if obs.shape[-len(spec.shape):] != spec.shape:
+            if spec.is_flat:
+                raise ValueError(f"observation has {obs.shape[-1]} features, the agent expects {spec.shape[0]}")
+            raise ValueError(f"observation of shape {obs.shape}; the agent expects {spec.shape} or a batch of them")
         obs_t = torch.as_tensor(obs[None] if single else obs, device=self.device)
         if deterministic:
             action = self.learner.act(obs_t)
@@ -238,7 +246,7 @@ def learn_together(agents: list[SIAC], total_steps: int) -> None:
     seed gets exactly what it would get alone; see :func:`siac.core.offpolicy.train_runs`)."""
     if total_steps < 1:
         raise ConfigError(f"total_steps must be >= 1, got {total_steps}")
-    shapes = {(a.obs_dim, a.act_dim, str(a.device)) for a in agents}
+    shapes = {(a.obs_spec, a.act_dim, str(a.device)) for a in agents}
     if not agents or len(shapes) != 1 or len({repr(a.config) for a in agents}) != 1:
         raise ValueError("the seeds trained together must share the environment, configuration and device")
     train_runs([a.run for a in agents], total_steps, lambda i: agents[i].session(total_steps))

@@ -26,6 +26,7 @@ from siac.core.buffer import ReplayBuffer
 from siac.core.distributions import tanh_gaussian_sample
 from siac.core.loop import EnvRunner, Transition
 from siac.core.rollout import Rollout
+from siac.core.spaces import ObservationSpec
 
 from .networks import IntegratedNetwork, evaluate
 
@@ -82,8 +83,12 @@ def soft_values(net: IntegratedNetwork, params: dict[str, torch.Tensor], obs: to
 class MixedExplorationHelper:
     """The on-policy helper: its networks, its buffer D_on, its environment, its switch state."""
 
-    def __init__(self, obs_dim: int, act_dim: int, runner: EnvRunner, settings: HelperSettings, device: torch.device,
-                 init_seed: int):
+    def __init__(self, obs: int | ObservationSpec, act_dim: int, runner: EnvRunner, settings: HelperSettings,
+                 device: torch.device, init_seed: int):
+        """``obs``: the observations' spec, or an integer ``obs_dim`` for flat float32 ones (the helper's
+        networks are MLPs, so they need flat observations)."""
+        obs_spec = ObservationSpec.of(obs)
+        obs_dim = obs_spec.flat_dim
         self.settings, self.runner, self.device = settings, runner, device
         self.ppo_config = PPOConfig(hidden_sizes=settings.hidden_sizes, lr=settings.lr, rollout_steps=2,
                                     batch_size=1, epochs=settings.epochs, gamma=settings.gamma,
@@ -94,7 +99,7 @@ class MixedExplorationHelper:
                                          state_log_std=True).to(device)
             self.value_fn = ValueFunction(obs_dim, settings.hidden_sizes).to(device)
         self.learner = PPOLearner(self.policy, self.value_fn, self.ppo_config)
-        self.on_policy_buffer = Rollout(settings.buffer_size, obs_dim, act_dim, device)  # D_on
+        self.on_policy_buffer = Rollout(settings.buffer_size, obs_spec, act_dim, device)  # D_on
         self.enabled = False
         self.samples = 0  # transitions the helper contributed to the shared buffer
         self.rounds_enabled = 0

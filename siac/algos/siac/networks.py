@@ -10,6 +10,12 @@ authors' public code and lands within 0.5 % of the paper's Table V counts. ``lay
 literal reading of the text (encoders to m, internal network m -> 2^L * m), about 2.2x larger. See
 docs/paper-fidelity.md.
 
+The state encoder comes from a factory, ``encoder_factory(obs_spec, width, code_width)``, which gets the
+observations' :class:`~siac.core.spaces.ObservationSpec` and returns a module mapping a batch of
+observations (in their stored dtype: a pixel encoder converts uint8 images itself) to codes of width
+``code_width``. The default, :func:`mlp_state_encoder`, is Fig. 3's two-layer MLP on flat observations; an
+image encoder for the pixel tasks plugs in here.
+
 All methods take and return tensors with a leading batch dimension. ``forward(method, *args)`` dispatches
 to a method by name so that :func:`evaluate` can run any path with an explicit parameter dictionary (the
 learner's update is a pure function of its parameters).
@@ -17,6 +23,8 @@ learner's update is a pure function of its parameters).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from typing import Literal
 
 import torch
@@ -24,6 +32,7 @@ from torch import nn
 from torch.func import functional_call
 
 from siac.core.nn import Activation, InitScheme, init_linear, make_activation, mlp
+from siac.core.spaces import ObservationSpec
 
 Layout = Literal["table-v", "text"]
 InternalKind = Literal["densenet", "mlp"]
@@ -41,6 +50,22 @@ def evaluate(net: nn.Module, params: dict[str, torch.Tensor], method: str, *args
     seven calls about twice as expensive in Python (the update ran 7 % faster without it).
     """
     return functional_call(net, params, (method, *args), tie_weights=False)
+
+
+StateEncoderFactory = Callable[[ObservationSpec, int, int], nn.Module]
+"""``factory(obs_spec, width, code_width)``: the state encoder of an integrated network of width m = ``width``
+whose codes have ``code_width`` features."""
+
+
+def mlp_state_encoder(obs_spec: ObservationSpec, width: int, code_width: int,
+                      activation: Activation = "relu") -> nn.Module:
+    """Fig. 3's state encoder: a two-layer MLP obs -> m -> code, no activation on its output (so that the
+    sum of the state and action codes is a plain linear combination feeding the internal network).
+
+    Raises:
+        ConfigError: The observations are not flat (images need an image encoder).
+    """
+    return mlp([obs_spec.flat_dim, width, code_width], activation)
 
 
 class DenseInternal(nn.Module):
@@ -83,7 +108,7 @@ class IntegratedNetwork(nn.Module):
 
     def __init__(
         self,
-        obs_dim: int,
+        obs: int | ObservationSpec,
         act_dim: int,
         *,
         width: int = 256,
@@ -96,18 +121,26 @@ class IntegratedNetwork(nn.Module):
         init: InitScheme = "orthogonal",
         log_std_min: float = -20.0,
         log_std_max: float = 2.0,
+        encoder_factory: StateEncoderFactory | None = None,
     ):
+        """``obs``: the observations' spec, or an integer ``obs_dim`` for flat float32 ones.
+        ``encoder_factory``: builds the state encoder (default :func:`mlp_state_encoder` with
+        ``encoder_activation``)."""
         super().__init__()
         if width <= 1 or internal_layers < 1:
             raise ValueError("width must be > 1 and internal_layers >= 1")
-        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.obs_spec = ObservationSpec.of(obs)
+        self.act_dim = act_dim
         self.combine = combine
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
         code_width = width // 2 if layout == "table-v" else width
         self.code_width = code_width
-        # Encoders: two-layer MLPs (Fig. 3). No activation on their output, so that the sum of the state
-        # and action codes is a plain linear combination feeding the internal network.
-        self.state_encoder = mlp([obs_dim, width, code_width], encoder_activation)
+        # Encoders: two-layer MLPs (Fig. 3) by default. No activation on their output, so that the sum of the
+        # state and action codes is a plain linear combination feeding the internal network. The state
+        # encoder is built first, so that the default one draws the same initial parameters as always.
+        if encoder_factory is None:
+            encoder_factory = partial(mlp_state_encoder, activation=encoder_activation)
+        self.state_encoder = encoder_factory(self.obs_spec, width, code_width)
         self.action_encoder = mlp([act_dim, width, code_width], encoder_activation)
         internal_in = code_width if combine == "add" else 2 * code_width
         internal_cls = DenseInternal if internal == "densenet" else MLPInternal
@@ -118,6 +151,11 @@ class IntegratedNetwork(nn.Module):
         self.q1_head = mlp([feat, width, 1], activation, full_precision_output=True)
         self.q2_head = mlp([feat, width, 1], activation, full_precision_output=True)
         self._initialise(init)
+
+    @property
+    def obs_dim(self) -> int:
+        """The number of features of flat observations (an error for images)."""
+        return self.obs_spec.flat_dim
 
     def _initialise(self, scheme: InitScheme) -> None:
         if scheme == "orthogonal":
