@@ -91,31 +91,56 @@ def _tiny_l5(run_dir=None, **overrides):
 def test_routing_and_accounting(monkeypatch):
     agent = _tiny_l5()
     helper = agent.helper
-    shared_adds, on_policy_sizes_at_round_start = [], []
+    d_on = helper.on_policy_buffer
+    shared_adds = []  # the observation of every transition stored in the shared buffer, in order
+    rounds = []  # per enabled round: D_on's size before the round's start emptied it, the helper's steps
+    checked_updates = []
     original_add, original_start = agent.buffer.add, helper.start_round
+    original_step, original_update = helper.step, helper.update
 
     def counting_add(*args, **kwargs):
-        shared_adds.append(args[0].copy())
+        shared_adds.append(np.array(args[0], copy=True))
         return original_add(*args, **kwargs)
 
     def recording_start(seed):
+        rounds.append({"d_on_before_start": d_on.size, "steps": []})
         original_start(seed)
-        on_policy_sizes_at_round_start.append(helper.on_policy_buffer.size)
+
+    def checking_step(generator):
+        steps = rounds[-1]["steps"]
+        # Line 10: D_on holds nothing from earlier rounds, at the helper's first step and at every later one.
+        assert d_on.size == len(steps)
+        stored_before = len(shared_adds)
+        transition = original_step(generator)
+        steps.append((np.array(transition.obs, copy=True), stored_before))
+        return transition
+
+    def checking_update(generator, batch_size):
+        # Lines 37-38: the helper learns from exactly the transitions it collected in this round, in order.
+        steps = rounds[-1]["steps"]
+        assert d_on.size == len(steps) > 0
+        np.testing.assert_array_equal(d_on.obs[: d_on.size].numpy(), np.stack([obs for obs, _ in steps]))
+        checked_updates.append(d_on.size)
+        return original_update(generator, batch_size)
 
     monkeypatch.setattr(agent.buffer, "add", counting_add)
     monkeypatch.setattr(helper, "start_round", recording_start)
+    monkeypatch.setattr(helper, "step", checking_step)
+    monkeypatch.setattr(helper, "update", checking_update)
     agent.learn(1200)
-    assert helper.rounds_enabled >= 2 and helper.fits >= 1
+    assert helper.rounds_enabled == len(rounds) >= 2 and helper.fits >= 1
     # every sampling, SIAC's or the helper's, is counted once and stored once in the shared buffer
     assert agent.env_steps == 1200 == len(shared_adds)
-    assert helper.samples > 0
+    assert helper.samples == sum(len(r["steps"]) for r in rounds) > 0
     assert agent.env_steps - helper.samples >= 64  # the warm-up is SIAC's alone
-    # D_on is emptied at the start of each enabled round and holds only the helper's transitions
-    assert on_policy_sizes_at_round_start and all(n == 0 for n in on_policy_sizes_at_round_start)
-    if helper.enabled:
-        n = helper.on_policy_buffer.size
-        helper_obs = helper.on_policy_buffer.obs[:n].numpy()
-        assert n > 0 and all(any(np.allclose(o, s) for s in shared_adds[-2 * n:]) for o in helper_obs)
+    # each helper transition goes into the shared buffer, right after SIAC's transition of the same step
+    for r in rounds:
+        for obs, stored_before in r["steps"]:
+            np.testing.assert_array_equal(shared_adds[stored_before], obs)
+    # The checks above had something to check: the helper learned in some round, and some enabled round
+    # followed another, so D_on was full of the previous round's transitions until the round's start.
+    assert checked_updates
+    assert any(r["d_on_before_start"] > 0 for r in rounds)
 
 
 def test_siac_transitions_never_enter_d_on(monkeypatch):

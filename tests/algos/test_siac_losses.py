@@ -84,20 +84,39 @@ def test_target_is_constant():
     assert not target.requires_grad
 
 
-def test_at_lambda_one_z_has_actor_gradient_and_at_lambda_zero_only_critic_gradient():
-    terms, params, _, _, _ = _terms(reliability_override=0.0)
-    z = adaptive_objective(terms["critic"], terms["actor"], terms["reliability"])
+def _grads(loss, params) -> dict[str, torch.Tensor]:
+    """d loss / d params, zeros where the loss does not reach a parameter."""
     names = list(params)
-    gz = torch.autograd.grad(z, [params[n] for n in names], allow_unused=True, retain_graph=True)
-    gl = torch.autograd.grad(terms["critic"], [params[n] for n in names], allow_unused=True, retain_graph=True)
-    for name, a, b in zip(names, gz, gl, strict=True):
-        if b is None:
-            assert a is None or torch.all(a == 0), name
-        else:
-            torch.testing.assert_close(a, b, msg=name)
-    terms1, params1, _, _, _ = _terms(reliability_override=1.0)
-    z1 = adaptive_objective(terms1["critic"], terms1["actor"], terms1["reliability"])
-    assert "mean_head" in _blocks_reached(z1, params1)
+    grads = torch.autograd.grad(loss, [params[n] for n in names], allow_unused=True, retain_graph=True)
+    return {n: torch.zeros_like(params[n]) if g is None else g for n, g in zip(names, grads, strict=True)}
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.37, 1.0])
+def test_z_gradient_is_the_critic_gradient_minus_lambda_times_the_actor_gradient(lam):
+    terms, params, _, _, _ = _terms(reliability_override=lam)
+    lam = float(terms["reliability"])  # the override in float32
+    z = adaptive_objective(terms["critic"], terms["actor"], terms["reliability"])
+    value = float(terms["critic"].detach()) - lam * float(terms["actor"].detach())
+    assert float(z.detach()) == pytest.approx(value, rel=1e-6)
+    gz, gl, gj = _grads(z, params), _grads(terms["critic"], params), _grads(terms["actor"], params)
+    for name in params:
+        torch.testing.assert_close(gz[name], gl[name] - lam * gj[name], rtol=1e-5, atol=1e-7, msg=name)
+    # Not vacuous: J moves the policy heads, which L does not reach, and L moves the Q heads.
+    assert gl["mean_head.2.weight"].abs().max() == 0 and gj["mean_head.2.weight"].abs().max() > 1e-4
+    assert gl["q1_head.2.weight"].abs().max() > 1e-4
+    if lam == 0.0:  # Eq. (9): only the critic is updated
+        assert gz["mean_head.2.weight"].abs().max() == 0 and float(z.detach()) == float(terms["critic"].detach())
+
+
+def test_adaptive_objective_hand_values():
+    critic = torch.tensor(2.0, requires_grad=True)
+    actor = torch.tensor(3.0, requires_grad=True)
+    z = adaptive_objective(critic, actor, torch.tensor(0.25))
+    assert float(z.detach()) == pytest.approx(2.0 - 0.25 * 3.0)  # 1.25
+    dz_dl, dz_dj = torch.autograd.grad(z, [critic, actor])
+    assert float(dz_dl) == 1.0 and float(dz_dj) == -0.25
+    assert float(adaptive_objective(torch.tensor(2.0), torch.tensor(-4.0), torch.tensor(1.0))) == 6.0
+    assert float(adaptive_objective(torch.tensor(2.0), torch.tensor(-4.0), torch.tensor(0.0))) == 2.0
 
 
 def test_lambda_is_computed_from_the_current_batch_before_the_step():
@@ -113,8 +132,14 @@ def test_reliability_update_hand_values():
     average, lam = reliability_update(torch.tensor(1.0), torch.tensor(0.2), tau=0.5)
     assert float(average) == pytest.approx(0.6)
     assert float(lam) == pytest.approx(math.exp(-0.36))
-    # Initialisation of Algorithm 1 line 3: L-bar = 1 gives lambda = 1/e.
-    assert math.exp(-1.0**2) == pytest.approx(1 / math.e)
+    # Algorithm 1 line 3: a freshly built learner starts from L-bar = 1, so lambda = 1/e.
+    learner = SIACLearner(IntegratedNetwork(OBS, ACT, width=16), lr=1e-4, shared_lr_scale=0.5, initial_alpha=1.0,
+                          hp=UpdateHyper(0.99, 0.5, 5e-4, 0.0))
+    assert float(learner.state.loss_average) == 1.0
+    assert learner.reliability == pytest.approx(1 / math.e, rel=1e-12)
+    # ... and its first update averages from there: L-bar' = tau L + (1 - tau) * 1
+    terms = learner.update(_batch(torch.Generator().manual_seed(0)), torch.randn(N, ACT), torch.randn(N, ACT))
+    assert float(terms["loss_average"]) == pytest.approx(0.5 * float(terms["critic"]) + 0.5, rel=1e-6)
     # With a Huber loss, lambda is practically 0 once L-bar > 2.
     _, lam = reliability_update(torch.tensor(2.0), torch.tensor(2.0), tau=0.5)
     assert float(lam) < 0.02
