@@ -45,8 +45,8 @@ def _terms(actor_q_source="online-detached", loss_average=0.0, reliability_overr
     hp = UpdateHyper(gamma=0.99, tau=0.5, polyak=5e-4, target_entropy=math.log(ACT),
                      actor_q_source=actor_q_source, reliability_override=reliability_override)
     target = compute_target(net, target_params, batch, noise_next, log_alpha.exp().detach(), hp.gamma)
-    terms = compute_loss_terms(net, params, log_alpha, target_params, batch, target, noise_pi,
-                               torch.tensor(loss_average), hp)
+    terms = compute_loss_terms(net, params, log_alpha, target_params, torch.tensor(loss_average), batch, target,
+                               noise_pi, hp)
     return terms, params, target_params, log_alpha, target
 
 
@@ -62,20 +62,20 @@ def _blocks_reached(loss, params, log_alpha=None, extra=()) -> set[str]:
 @pytest.mark.parametrize("source", ["online-detached", "target"])
 def test_critic_loss_reaches_encoders_internal_and_q_heads_only(source):
     terms, params, target_params, log_alpha, _ = _terms(source)
-    reached = _blocks_reached(terms["critic"], params, log_alpha, extra=list(target_params.values()))
+    reached = _blocks_reached(terms.critic, params, log_alpha, extra=list(target_params.values()))
     assert reached == {"state_encoder", "action_encoder", "internal", "q1_head", "q2_head"}
 
 
 @pytest.mark.parametrize("source", ["online-detached", "target"])
 def test_actor_objective_reaches_actor_path_only(source):
     terms, params, target_params, log_alpha, _ = _terms(source)
-    reached = _blocks_reached(terms["actor"], params, log_alpha, extra=list(target_params.values()))
+    reached = _blocks_reached(terms.actor, params, log_alpha, extra=list(target_params.values()))
     assert reached == {"state_encoder", "internal", "mean_head", "log_std_head"}
 
 
 def test_temperature_loss_reaches_log_alpha_only():
     terms, params, target_params, log_alpha, _ = _terms()
-    reached = _blocks_reached(terms["temperature"], params, log_alpha, extra=list(target_params.values()))
+    reached = _blocks_reached(terms.temperature, params, log_alpha, extra=list(target_params.values()))
     assert reached == {"log_alpha"}
 
 
@@ -94,18 +94,18 @@ def _grads(loss, params) -> dict[str, torch.Tensor]:
 @pytest.mark.parametrize("lam", [0.0, 0.37, 1.0])
 def test_z_gradient_is_the_critic_gradient_minus_lambda_times_the_actor_gradient(lam):
     terms, params, _, _, _ = _terms(reliability_override=lam)
-    lam = float(terms["reliability"])  # the override in float32
-    z = adaptive_objective(terms["critic"], terms["actor"], terms["reliability"])
-    value = float(terms["critic"].detach()) - lam * float(terms["actor"].detach())
+    lam = float(terms.reliability)  # the override in float32
+    z = adaptive_objective(terms.critic, terms.actor, terms.reliability)
+    value = float(terms.critic.detach()) - lam * float(terms.actor.detach())
     assert float(z.detach()) == pytest.approx(value, rel=1e-6)
-    gz, gl, gj = _grads(z, params), _grads(terms["critic"], params), _grads(terms["actor"], params)
+    gz, gl, gj = _grads(z, params), _grads(terms.critic, params), _grads(terms.actor, params)
     for name in params:
         torch.testing.assert_close(gz[name], gl[name] - lam * gj[name], rtol=1e-5, atol=1e-7, msg=name)
     # Not vacuous: J moves the policy heads, which L does not reach, and L moves the Q heads.
     assert gl["mean_head.2.weight"].abs().max() == 0 and gj["mean_head.2.weight"].abs().max() > 1e-4
     assert gl["q1_head.2.weight"].abs().max() > 1e-4
     if lam == 0.0:  # Eq. (9): only the critic is updated
-        assert gz["mean_head.2.weight"].abs().max() == 0 and float(z.detach()) == float(terms["critic"].detach())
+        assert gz["mean_head.2.weight"].abs().max() == 0 and float(z.detach()) == float(terms.critic.detach())
 
 
 def test_adaptive_objective_hand_values():
@@ -122,10 +122,10 @@ def test_adaptive_objective_hand_values():
 def test_lambda_is_computed_from_the_current_batch_before_the_step():
     # Algorithm 1 lines 31-32 with L-bar = 1 initially: L-bar' = tau L + (1 - tau) * 1.
     terms, *_ = _terms(loss_average=1.0)
-    expected_average = 0.5 * float(terms["critic"].detach()) + 0.5
-    assert float(terms["loss_average"]) == pytest.approx(expected_average, rel=1e-6)
-    assert float(terms["reliability"]) == pytest.approx(math.exp(-expected_average**2), rel=1e-6)
-    assert not terms["reliability"].requires_grad
+    expected_average = 0.5 * float(terms.critic.detach()) + 0.5
+    assert float(terms.loss_average) == pytest.approx(expected_average, rel=1e-6)
+    assert float(terms.reliability) == pytest.approx(math.exp(-expected_average**2), rel=1e-6)
+    assert not terms.reliability.requires_grad
 
 
 def test_reliability_update_hand_values():
@@ -138,8 +138,8 @@ def test_reliability_update_hand_values():
     assert float(learner.state.loss_average) == 1.0
     assert learner.reliability == pytest.approx(1 / math.e, rel=1e-12)
     # ... and its first update averages from there: L-bar' = tau L + (1 - tau) * 1
-    terms = learner.update(_batch(torch.Generator().manual_seed(0)), torch.randn(N, ACT), torch.randn(N, ACT))
-    assert float(terms["loss_average"]) == pytest.approx(0.5 * float(terms["critic"]) + 0.5, rel=1e-6)
+    terms = learner.update(_batch(torch.Generator().manual_seed(0)), torch.randn(2, N, ACT))
+    assert float(terms.loss_average) == pytest.approx(0.5 * float(terms.critic) + 0.5, rel=1e-6)
     # With a Huber loss, lambda is practically 0 once L-bar > 2.
     _, lam = reliability_update(torch.tensor(2.0), torch.tensor(2.0), tau=0.5)
     assert float(lam) < 0.02

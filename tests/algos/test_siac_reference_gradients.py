@@ -113,7 +113,7 @@ def update_gradients(fn, net, params, target_params, loss_average, batch, noise_
     log_alpha = torch.full(loss_average.shape, LOG_ALPHA, dtype=torch.float64)
     (param_grads, alpha_grad), terms = fn(net, params, log_alpha, target_params, loss_average, batch, noise_next,
                                           noise_pi, hp)
-    values = {key: terms[key] for key in ("critic", "actor", "temperature", "reliability", "loss_average")}
+    values = {key: getattr(terms, key) for key in ("critic", "actor", "temperature", "reliability", "loss_average")}
     return param_grads, alpha_grad, values
 
 
