@@ -190,6 +190,7 @@ def run_scenario(name: str, workdir: Path) -> dict:
 
 def generate(workdir: Path | None = None) -> str:
     """Run every scenario and return the record as JSON text (the exact bytes of the golden file)."""
+    register_envs()
     with contextlib.ExitStack() as stack:
         if workdir is None:
             workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="siac-golden-")))

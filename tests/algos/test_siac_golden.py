@@ -21,6 +21,7 @@ import platform
 import sys
 from pathlib import Path
 
+import gymnasium
 import pytest
 import torch
 
@@ -64,7 +65,11 @@ def _differences(expected, actual, where: str = "") -> list[str]:
 
 def test_golden_trajectory_reproduces_bit_for_bit(tmp_path):
     script = _script()
-    text = script.generate(tmp_path)
+    try:
+        text = script.generate(tmp_path)
+    finally:  # the recording environments are not for other tests (they would show in id suggestions)
+        for env_id in (script.LUNAR_LANDER_ID, script.PENDULUM_ID):
+            gymnasium.registry.pop(env_id, None)
     digest = hashlib.sha256(text.encode()).hexdigest()
     if digest != GOLDEN_SHA256 and _platform() != RECORDED_ON:
         pytest.skip(f"the golden record was generated on {RECORDED_ON}, this is {_platform()}: floating-point "
