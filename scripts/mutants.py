@@ -1,0 +1,186 @@
+"""Mutation check of SIAC's update: does the fast test suite notice plausible wrong gradients?
+
+Each mutant is an exact text patch of ``siac/``, applied to a scratch copy of the repository (``siac/``,
+``tests/``, ``scripts/`` and ``pyproject.toml``); the script fails loudly when a patch's text is not found
+exactly once, so it notices when the code moves. In each copy it runs the fast tests (``-m "not slow"``,
+one thread) and prints, per mutant, whether they caught it and which tests failed. An unmutated copy runs
+first and must pass.
+
+    python scripts/mutants.py                                  # the whole fast suite, stopping at a failure
+    python scripts/mutants.py --all-failures tests/algos/test_siac_losses.py   # a subset, every failure
+    python scripts/mutants.py --tests-from <commit> tests/algos                # the tests of another commit
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    description: str
+    path: str  # relative to the repository
+    old: str
+    new: str
+
+
+LEARNER = "siac/algos/siac/learner.py"
+#: The mutants of issue 11 first (each must be caught), then further plausible slips.
+MUTANTS = [
+    Mutant(
+        "J-through-critic-path",
+        "J's Q on the non-detached state code with the shared blocks' parameters live (the paper's literal "
+        "gradient of J reaches the state encoder and internal network through Q)",
+        LEARNER,
+        '        frozen = {name: value.detach() for name, value in params.items()}\n'
+        '        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code.detach(), action)\n',
+        '        frozen = {name: value if IntegratedNetwork.is_shared(name) else value.detach()\n'
+        '                  for name, value in params.items()}\n'
+        '        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code, action)\n',
+    ),
+    Mutant(
+        "J-through-whole-critic",
+        "J's Q on the non-detached state code with every online parameter live (J also moves the action "
+        "encoder and the Q heads)",
+        LEARNER,
+        '        frozen = {name: value.detach() for name, value in params.items()}\n'
+        '        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code.detach(), action)\n',
+        '        q1_pi, q2_pi = evaluate(net, params, "q_from_code", state_code, action)\n',
+    ),
+    Mutant(
+        "entropy-of-J-detached",
+        "log_prob.detach() inside J: the entropy term no longer reaches the policy",
+        LEARNER,
+        "    objective = actor_objective(q1_pi, q2_pi, log_prob, alpha)\n",
+        "    objective = actor_objective(q1_pi, q2_pi, log_prob.detach(), alpha)\n",
+    ),
+    Mutant(
+        "Z-sign-flipped",
+        "Z = L + lambda J instead of L - lambda J",
+        "siac/algos/siac/losses.py",
+        "    return critic - reliability * actor\n",
+        "    return critic + reliability * actor\n",
+    ),
+    Mutant(
+        "lambda-not-detached",
+        "lambda computed from the undetached L, so the gradient of Z also flows through lambda",
+        LEARNER,
+        "    new_average, reliability = reliability_update(loss_average, loss.detach(), hp.tau)\n",
+        "    new_average, reliability = reliability_update(loss_average, loss, hp.tau)\n",
+    ),
+    Mutant(
+        "initial-L-bar-0",
+        "L-bar initialised to 0 (lambda = 1) instead of 1 (lambda = 1/e, Algorithm 1 line 3)",
+        LEARNER,
+        "            loss_average=torch.tensor(1.0, device=device),",
+        "            loss_average=torch.tensor(0.0, device=device),",
+    ),
+    Mutant(
+        "D_on-kept-at-round-start",
+        "D_on not emptied at the start of an enabled round (Algorithm 1 line 10)",
+        "siac/algos/siac/helper.py",
+        "        self.on_policy_buffer.clear()\n        self.runner.reset(seed=reset_seed)\n",
+        "        self.runner.reset(seed=reset_seed)\n",
+    ),
+]
+
+
+def apply(mutant: Mutant, root: Path) -> None:
+    path = root / mutant.path
+    text = path.read_text()
+    count = text.count(mutant.old)
+    if count != 1:
+        raise SystemExit(f"mutant {mutant.name}: its text occurs {count} times in {mutant.path} (expected once); "
+                         "the code has moved: update the patch in scripts/mutants.py")
+    path.write_text(text.replace(mutant.old, mutant.new))
+
+
+def make_copy(root: Path, tests_from: str | None) -> None:
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for name in ("siac", "scripts"):
+        shutil.copytree(REPO / name, root / name, ignore=ignore)
+    shutil.copy2(REPO / "pyproject.toml", root / "pyproject.toml")
+    if tests_from is None:
+        shutil.copytree(REPO / "tests", root / "tests", ignore=ignore)
+    else:
+        archive = subprocess.run(["git", "archive", tests_from, "tests"], cwd=REPO, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(root)], input=archive.stdout, check=True)
+
+
+def run_tests(root: Path, paths: list[str], exitfirst: bool) -> tuple[bool, list[str], str]:
+    """(passed, failing test ids, last lines of the output) of the fast tests in ``root``."""
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    command = [sys.executable, "-m", "pytest", "-q", "-m", "not slow", "-p", "no:cacheprovider", "-rfE",
+               *(["-x"] if exitfirst else []), *paths]
+    proc = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True)
+    failing = [m.group(1) for m in re.finditer(r"^(?:FAILED|ERROR) (\S+)", proc.stdout, re.MULTILINE)]
+    tail = "\n".join(proc.stdout.strip().splitlines()[-3:])
+    return proc.returncode == 0, failing, tail
+
+
+def _summarise(failing: list[str]) -> str:
+    """Failing test ids as test names, with the number of failing cases of a parametrised test."""
+    counts: dict[str, int] = {}
+    for test_id in failing:
+        name = test_id.split("::", 1)[-1].split("[", 1)[0]
+        counts[name] = counts.get(name, 0) + 1
+    return ", ".join(name if n == 1 else f"{name} ({n} cases)" for name, n in counts.items())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("paths", nargs="*", default=["tests"], help="test paths (default: tests)")
+    parser.add_argument("--all-failures", action="store_true",
+                        help="run every test instead of stopping at the first failure")
+    parser.add_argument("--tests-from", metavar="COMMIT",
+                        help="take tests/ from this commit instead of the working tree")
+    parser.add_argument("--only", action="append", help="run only this mutant (repeatable)")
+    args = parser.parse_args(argv)
+    for mutant in MUTANTS:  # every patch must apply to today's code, even those not run
+        with tempfile.TemporaryDirectory() as scratch:
+            target = Path(scratch) / mutant.path
+            target.parent.mkdir(parents=True)
+            shutil.copy2(REPO / mutant.path, target)
+            apply(mutant, Path(scratch))
+    chosen = [m for m in MUTANTS if not args.only or m.name in args.only]
+    tests = f"tests of {args.tests_from}" if args.tests_from else "tests of the working tree"
+    print(f"fast tests: pytest -m 'not slow' {'' if args.all_failures else '-x '}{' '.join(args.paths)} ({tests})")
+    rows = []
+    for mutant in [None, *chosen]:
+        with tempfile.TemporaryDirectory(prefix="siac-mutant-") as scratch:
+            root = Path(scratch)
+            make_copy(root, args.tests_from)
+            if mutant is not None:
+                apply(mutant, root)
+            passed, failing, tail = run_tests(root, args.paths, not args.all_failures)
+        if mutant is None:
+            if not passed:
+                print(f"the unmutated copy fails its tests, so no mutant can be judged:\n{tail}")
+                return 2
+            print("unmutated copy: passes")
+            continue
+        status = "missed" if passed else "caught"
+        rows.append((mutant.name, status, _summarise(failing) or ("-" if passed else tail)))
+        print(f"{mutant.name}: {status}", flush=True)
+    width = max(len(r[0]) for r in rows)
+    print()
+    print(f"| {'mutant'.ljust(width)} | result | failing tests |")
+    print(f"|{'-' * (width + 2)}|--------|---------------|")
+    for name, status, failing in rows:
+        print(f"| {name.ljust(width)} | {status} | {failing} |")
+    return 0 if all(status == "caught" for _, status, _ in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
