@@ -44,10 +44,10 @@ MUTANTS = [
         "gradient of J reaches the state encoder and internal network through Q)",
         LEARNER,
         '        frozen = {name: value.detach() for name, value in params.items()}\n'
-        '        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code.detach(), action)\n',
+        '        q1_pi, q2_pi = call_with_params(net, frozen, "q_from_code", state_code.detach(), action)\n',
         '        frozen = {name: value if IntegratedNetwork.is_shared(name) else value.detach()\n'
         '                  for name, value in params.items()}\n'
-        '        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code, action)\n',
+        '        q1_pi, q2_pi = call_with_params(net, frozen, "q_from_code", state_code, action)\n',
     ),
     Mutant(
         "J-through-whole-critic",
@@ -55,8 +55,8 @@ MUTANTS = [
         "encoder and the Q heads)",
         LEARNER,
         '        frozen = {name: value.detach() for name, value in params.items()}\n'
-        '        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code.detach(), action)\n',
-        '        q1_pi, q2_pi = evaluate(net, params, "q_from_code", state_code, action)\n',
+        '        q1_pi, q2_pi = call_with_params(net, frozen, "q_from_code", state_code.detach(), action)\n',
+        '        q1_pi, q2_pi = call_with_params(net, params, "q_from_code", state_code, action)\n',
     ),
     Mutant(
         "entropy-of-J-detached",

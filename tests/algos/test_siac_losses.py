@@ -18,7 +18,7 @@ from siac.algos.siac.losses import (
     soft_td_target,
     temperature_loss,
 )
-from siac.algos.siac.networks import IntegratedNetwork, evaluate
+from siac.algos.siac.networks import IntegratedNetwork, call_with_params
 from siac.core.distributions import tanh_gaussian_log_prob, tanh_gaussian_sample
 from siac.core.types import Batch
 
@@ -250,15 +250,16 @@ def test_evaluate_paths_agree_with_module_methods_and_functional_call(options):
     obs, act = torch.randn(3, OBS), torch.rand(3, ACT)
     for method, args in (("q_values", (obs, act)), ("policy", (obs,))):
         expected = functional_call(net, params, (method, *args))
-        assert all(torch.equal(x, y) for x, y in zip(evaluate(net, params, method, *args), expected, strict=True))
+        computed = call_with_params(net, params, method, *args)
+        assert all(torch.equal(x, y) for x, y in zip(computed, expected, strict=True))
     own = dict(net.named_parameters())
-    torch.testing.assert_close(evaluate(net, own, "q_values", obs, act), net.q_values(obs, act))
-    torch.testing.assert_close(evaluate(net, own, "policy", obs), net.policy(obs))
+    torch.testing.assert_close(call_with_params(net, own, "q_values", obs, act), net.q_values(obs, act))
+    torch.testing.assert_close(call_with_params(net, own, "policy", obs), net.policy(obs))
 
 
 @pytest.mark.parametrize("options", [{}, {"combine": "concat"}, {"internal": "mlp"}, {"layout": "text"}])
 def test_the_network_ties_no_parameters(options):
-    """evaluate() skips functional_call's tied-weights bookkeeping, which is right only for untied networks."""
+    """call_with_params() skips functional_call's tied-weights bookkeeping, which is right only for untied networks."""
     net = IntegratedNetwork(OBS, ACT, width=16, **options)
     all_params = list(net.named_parameters(remove_duplicate=False))
     assert len({id(p) for _, p in all_params}) == len(all_params) == len(dict(net.named_parameters()))

@@ -28,7 +28,7 @@ from siac.core.loop import EnvRunner, Transition
 from siac.core.rollout import Rollout
 from siac.core.spaces import ObservationSpec
 
-from .networks import IntegratedNetwork, evaluate
+from .networks import IntegratedNetwork, call_with_params
 
 
 @dataclass(frozen=True)
@@ -70,12 +70,12 @@ def soft_values(net: IntegratedNetwork, params: dict[str, torch.Tensor], obs: to
                 samples: int, generator: torch.Generator) -> torch.Tensor:
     """V*(s) = E_{a ~ pi*}[min_j Q*_j(s, a) - alpha log pi*(a|s)], by Monte Carlo over ``samples`` actions."""
     with torch.no_grad():
-        code, (mean, log_std) = evaluate(net, params, "code_and_policy", obs)
+        code, (mean, log_std) = call_with_params(net, params, "code_and_policy", obs)
         total = torch.zeros(obs.shape[0], device=obs.device)
         for _ in range(samples):
             noise = torch.randn(mean.shape, generator=generator, device=obs.device)
             action, log_prob = tanh_gaussian_sample(mean, log_std, noise)
-            q1, q2 = evaluate(net, params, "q_from_code", code, action)
+            q1, q2 = call_with_params(net, params, "q_from_code", code, action)
             total += torch.minimum(q1, q2) - alpha * log_prob
         return total / samples
 
@@ -117,7 +117,7 @@ class MixedExplorationHelper:
         for _ in range(s.fit_steps):
             obs = buffer.sample(s.fit_batch_size, generator).obs
             with torch.no_grad():
-                target_mean, target_log_std = evaluate(net, best_params, "policy", obs)
+                target_mean, target_log_std = call_with_params(net, best_params, "policy", obs)
             mean, log_std = self.policy.distribution_params(obs)
             kl = gaussian_kl(mean, log_std, target_mean, target_log_std).mean()
             policy_opt.zero_grad(set_to_none=True)
@@ -139,7 +139,7 @@ class MixedExplorationHelper:
     @torch.no_grad()
     def kl_to(self, net: IntegratedNetwork, best_params: dict[str, torch.Tensor], obs: torch.Tensor) -> float:
         """Mean closed-form KL(helper || phi*) over ``obs``, in nats."""
-        target_mean, target_log_std = evaluate(net, best_params, "policy", obs)
+        target_mean, target_log_std = call_with_params(net, best_params, "policy", obs)
         mean, log_std = self.policy.distribution_params(obs)
         return float(gaussian_kl(mean, log_std, target_mean, target_log_std).mean())
 

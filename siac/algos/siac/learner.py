@@ -32,7 +32,7 @@ from .losses import (
     soft_td_target,
     temperature_loss,
 )
-from .networks import IntegratedNetwork, evaluate
+from .networks import IntegratedNetwork, call_with_params
 
 Params = dict[str, torch.Tensor]
 
@@ -65,9 +65,9 @@ def compute_target(net: IntegratedNetwork, target_params: Params, batch: Batch, 
                    alpha: torch.Tensor, gamma: float) -> torch.Tensor:
     """Algorithm 1 lines 29-30: a' ~ pi_phi'(s'), then the soft twin-min target, all from phi'."""
     with torch.no_grad():
-        next_code, (mean, log_std) = evaluate(net, target_params, "code_and_policy", batch.next_obs)
+        next_code, (mean, log_std) = call_with_params(net, target_params, "code_and_policy", batch.next_obs)
         next_action, next_log_prob = tanh_gaussian_sample(mean, log_std, noise_next)
-        nq1, nq2 = evaluate(net, target_params, "q_from_code", next_code, next_action)
+        nq1, nq2 = call_with_params(net, target_params, "q_from_code", next_code, next_action)
         return soft_td_target(batch.reward, batch.terminated, nq1, nq2, next_log_prob, alpha, gamma)
 
 
@@ -90,7 +90,7 @@ def compute_loss_terms(
     through the sampled action and its log-probability.
     """
     alpha = log_alpha.exp().detach()
-    state_code, (q1, q2), (mean, log_std) = evaluate(net, params, "both_paths", batch.obs, batch.action)
+    state_code, (q1, q2), (mean, log_std) = call_with_params(net, params, "both_paths", batch.obs, batch.action)
     loss = critic_loss(q1, q2, target)
     new_average, reliability = reliability_update(loss_average, loss.detach(), hp.tau)
     if hp.reliability_override is not None:
@@ -99,11 +99,11 @@ def compute_loss_terms(
     action, log_prob = tanh_gaussian_sample(mean, log_std, noise_pi)
     if hp.actor_q_source == "online-detached":
         frozen = {name: value.detach() for name, value in params.items()}
-        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", state_code.detach(), action)
+        q1_pi, q2_pi = call_with_params(net, frozen, "q_from_code", state_code.detach(), action)
     else:
         frozen = {name: value.detach() for name, value in target_params.items()}
-        target_code = evaluate(net, frozen, "encode_state", batch.obs)
-        q1_pi, q2_pi = evaluate(net, frozen, "q_from_code", target_code, action)
+        target_code = call_with_params(net, frozen, "encode_state", batch.obs)
+        q1_pi, q2_pi = call_with_params(net, frozen, "q_from_code", target_code, action)
     objective = actor_objective(q1_pi, q2_pi, log_prob, alpha)
     alpha_loss = temperature_loss(log_alpha, log_prob.detach(), hp.target_entropy)
     return LossTerms(critic=loss, actor=objective, temperature=alpha_loss, reliability=reliability,
@@ -380,7 +380,7 @@ class StackedPolicy:
     def __init__(self, net: IntegratedNetwork, compile: bool = False):
         self.net = net
         self.params: Params = {}
-        self._policy = torch.func.vmap(lambda p, o: evaluate(net, p, "policy", o))
+        self._policy = torch.func.vmap(lambda p, o: call_with_params(net, p, "policy", o))
         if compile:
             self._policy = torch.compile(self._policy)
 

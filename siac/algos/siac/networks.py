@@ -17,7 +17,7 @@ observations (in their stored dtype: a pixel encoder converts uint8 images itsel
 image encoder for the pixel tasks plugs in here.
 
 All methods take and return tensors with a leading batch dimension. ``forward(method, *args)`` dispatches
-to a method by name so that :func:`evaluate` can run any path with an explicit parameter dictionary (the
+to a method by name so that :func:`call_with_params` can run any path with an explicit parameter dictionary (the
 learner's update is a pure function of its parameters).
 """
 
@@ -42,7 +42,7 @@ Combine = Literal["add", "concat"]
 SHARED_PREFIXES = ("state_encoder.", "internal.")
 
 
-def evaluate(net: nn.Module, params: dict[str, torch.Tensor], method: str, *args: torch.Tensor):
+def call_with_params(net: nn.Module, params: dict[str, torch.Tensor], method: str, *args: torch.Tensor):
     """``net.<method>(*args)`` computed with ``params`` in place of the module's own parameters.
 
     :func:`torch.func.functional_call` without its tied-weights bookkeeping: the integrated network ties no
@@ -199,7 +199,7 @@ class IntegratedNetwork(nn.Module):
 
     def both_paths(self, obs: torch.Tensor, action: torch.Tensor):
         """Both paths on one state code: (code, (q1, q2), (mean, log_std)). One call instead of three is
-        what the update needs, and each :func:`evaluate` call costs a parameter swap."""
+        what the update needs, and each :func:`call_with_params` call costs a parameter swap."""
         code = self.encode_state(obs)
         return code, self.q_from_code(code, action), self.policy_from_code(code)
 
