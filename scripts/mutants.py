@@ -36,7 +36,7 @@ class Mutant:
 
 
 LEARNER = "siac/algos/siac/learner.py"
-#: The mutants of issue 11 first (each must be caught), then further plausible slips.
+#: The three slips the suite once missed first (each must be caught), then further plausible slips.
 MUTANTS = [
     Mutant(
         "J-through-critic-path",
