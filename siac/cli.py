@@ -37,17 +37,18 @@ class TrainCommand(Generic[ConfigT]):
     config: Annotated[ConfigT, tyro.conf.OmitArgPrefixes]
     """Hyperparameters of the algorithm (defaults from --preset)."""
     algo: str = "siac"
-    """Algorithm: siac, ppo or a2c (`siac train --algo ppo --help` lists its hyperparameters)."""
+    """Algorithm: siac, sac, td3, ppo or a2c (`siac train --algo sac --help` lists its hyperparameters)."""
     preset: str = DEFAULT_PRESET
     """Named configuration. siac: l1-l5 (Table II; l5, the full algorithm, is the default) or l5-no-mixed;
-    ppo: ppo-a, ppo-b (default); a2c: a2c-a, a2c-b (default) — Table IV's variants."""
+    sac: sac-a, sac-b (default), sb3-defaults; td3: td3-a, td3-b (default), sb3-defaults; ppo: ppo-a, ppo-b
+    (default); a2c: a2c-a, a2c-b (default) — Table IV's variants."""
     total_steps: int = 300_000
     """Environment samplings to train for (random warm-up included, evaluation excluded)."""
     seed: int = 0
     """Random seed. Seeds 0-49 are for reported results; use seeds >= 100 while developing."""
     seeds: str | None = None
-    """Train several independent seeds in one process, e.g. 0-7 or 0,3,5: for siac with batched updates, for
-    ppo and a2c one after another. Each seed gets its own run directory: <out>/seed<i>, or the default
+    """Train several independent seeds in one process, e.g. 0-7 or 0,3,5: for siac, sac and td3 with batched
+    updates, for ppo and a2c one after another. Each seed gets its own run directory: <out>/seed<i>, or the default
     directory of each seed."""
     out: Path | None = None
     """Run directory (default: runs/<env>/<algo>-<preset>-seed<seed>). An existing run of the same
@@ -242,7 +243,7 @@ def _usage() -> str:
              "algorithms and presets (--algo, --preset):"]
     for entry in ALGORITHMS.values():
         lines.append(f"  {entry.name}: {entry.description} (default preset {entry.default_preset})")
-        lines += [f"    {k:<12}{v}" for k, v in entry.presets.items()]
+        lines += [f"    {k:<14}{v}" for k, v in entry.presets.items()]
     return "\n".join(lines)
 
 

@@ -53,6 +53,8 @@ def get_algorithm(name: str) -> AlgorithmEntry:
 
 def _register_builtin() -> None:
     from siac.algos import ppo as ppo_pkg
+    from siac.algos.offpolicy_baselines import common as baseline_common
+    from siac.algos.offpolicy_baselines import sac, td3
     from siac.algos.siac import SIAC, SIACConfig
     from siac.algos.siac import config as siac_config
     from siac.algos.siac.agent import learn_together
@@ -64,6 +66,12 @@ def _register_builtin() -> None:
         presets = {k: f"Table IV variant ({k[-1]})" for k in ppo_pkg.PRESETS if k.startswith(name)}
         register_algorithm(AlgorithmEntry(
             name, label, ppo_pkg.PPOConfig, presets, f"{name}-b", ppo_pkg.preset, ppo_pkg.PPO))
+    for module, label in ((sac, "Soft Actor-Critic (Haarnoja et al. 2018)"),
+                          (td3, "Twin Delayed DDPG (Fujimoto et al. 2018)")):
+        agent = module.SAC if module is sac else module.TD3
+        register_algorithm(AlgorithmEntry(
+            agent.algo, label, agent.config_class, module.PRESET_DESCRIPTIONS, module.DEFAULT_PRESET, module.preset,
+            agent, baseline_common.learn_together))
 
 
 _register_builtin()

@@ -1,0 +1,437 @@
+"""What SAC and TD3 share: their networks, the configuration fields of the loop, functional parameter
+handling (so that an update is a function of explicit tensors and several seeds can be stacked), and the
+agent that wires a learner into the shared off-policy loop (:mod:`siac.core.offpolicy`).
+
+The networks mirror Stable-Baselines3's layout (an MLP trunk with separate mean and log-std layers for
+SAC's actor, an MLP ending in tanh for TD3's, two independent Q MLPs on the concatenation of observation
+and action), so that parameters can be copied one to one between the two implementations.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+from torch.func import functional_call
+
+from siac.core.buffer import ReplayBuffer
+from siac.core.checkpoint import load_checkpoint, save_checkpoint
+from siac.core.configs import config_from_dict, config_to_dict
+from siac.core.context import AgentContext, seed_streams
+from siac.core.envs import TaskSpec
+from siac.core.errors import CheckpointError, ConfigError
+from siac.core.evaluation import EvalResult
+from siac.core.loop import EnvRunner
+from siac.core.nn import count_parameters, mlp
+from siac.core.offpolicy import LoopSettings, OffPolicyRun, RoundHooks, train_runs
+from siac.core.optim import AdamState, adam_step_
+from siac.core.session import TrainingSession, summarise
+
+Params = dict[str, torch.Tensor]
+
+
+# -- networks --------------------------------------------------------------------------------------------
+class SquashedGaussianActor(nn.Module):
+    """SAC's policy: an MLP trunk, then (mean, log std) of a Gaussian whose sample is squashed by tanh."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: Literal["relu", "tanh"],
+                 log_std_min: float = -20.0, log_std_max: float = 2.0):
+        super().__init__()
+        self.latent = mlp([obs_dim, *hidden], activation, activate_last=True)
+        self.mean = nn.Linear(hidden[-1], act_dim)
+        self.log_std = nn.Linear(hidden[-1], act_dim)
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        latent = self.latent(obs)
+        return self.mean(latent), self.log_std(latent).clamp(self.log_std_min, self.log_std_max)
+
+
+class DeterministicActor(nn.Module):
+    """TD3's policy: an MLP whose output is squashed into [-1, 1] by tanh."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: Literal["relu", "tanh"]):
+        super().__init__()
+        self.net = mlp([obs_dim, *hidden, act_dim], activation)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(obs))
+
+
+class TwinQ(nn.Module):
+    """Two independent Q networks on [s, a] (the clipped double-Q trick of Fujimoto et al. 2018)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: Literal["relu", "tanh"]):
+        super().__init__()
+        self.q1 = mlp([obs_dim + act_dim, *hidden, 1], activation)
+        self.q2 = mlp([obs_dim + act_dim, *hidden, 1], activation)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor,
+                first_only: bool = False) -> tuple[torch.Tensor, torch.Tensor] | torch.Tensor:
+        """(Q1, Q2), each of shape (batch,); only Q1 with ``first_only`` (TD3's actor loss)."""
+        x = torch.cat([obs, action], dim=-1)
+        q1 = self.q1(x).squeeze(-1)
+        return q1 if first_only else (q1, self.q2(x).squeeze(-1))
+
+
+def evaluate(module: nn.Module, params: Params, *args, **kwargs):
+    """``module(*args)`` computed with ``params`` in place of its own parameters (no tied weights here)."""
+    return functional_call(module, params, args, kwargs, tie_weights=False)
+
+
+def detached_params(module: nn.Module) -> Params:
+    """Views of the module's parameters that share its storage: in-place steps are seen by the module."""
+    return {name: p.detach() for name, p in module.named_parameters()}
+
+
+def frozen_copy(module: nn.Module) -> nn.Module:
+    """A target network: a copy that no gradient reaches."""
+    return copy.deepcopy(module).requires_grad_(False)
+
+
+# -- functional steps --------------------------------------------------------------------------------------
+def adam_on(params: list[Params | torch.Tensor], grads: list[Params | torch.Tensor], state: AdamState) -> None:
+    """One Adam step on parameter dictionaries and bare tensors (in the order given), in place."""
+    flat_p: list[torch.Tensor] = []
+    flat_g: list[torch.Tensor] = []
+    for p, g in zip(params, grads, strict=True):
+        if isinstance(p, dict):
+            flat_p += list(p.values())
+            flat_g += [g[name] for name in p]
+        else:
+            flat_p.append(p)
+            flat_g.append(g)
+    adam_step_(flat_p, flat_g, state)
+
+
+def polyak_(target: Params, source: Params, tau: float) -> None:
+    """Target networks: theta' <- tau * theta + (1 - tau) * theta', in place."""
+    names = list(target)
+    torch._foreach_lerp_([target[n] for n in names], [source[n] for n in names], tau)
+
+
+def compile_gradients(fn: Callable, *, many: bool, in_dims: tuple, compile: bool, device_type: str) -> Callable:
+    """A gradient computation, vectorised over seeds (``in_dims`` for ``torch.func.vmap``) and/or compiled
+    (on CUDA in ``reduce-overhead`` mode, a CUDA graph). The optimizer step stays eager, as in SIAC."""
+    if many:
+        fn = torch.func.vmap(fn, in_dims=in_dims, randomness="error")
+    if compile:
+        fn = torch.compile(fn, mode="reduce-overhead" if device_type == "cuda" else None)
+    return fn
+
+
+# -- seeds stacked into one state --------------------------------------------------------------------------
+def _stack(values: list[Any]) -> Any:
+    first = values[0]
+    if isinstance(first, torch.Tensor):
+        return torch.stack(values)
+    if isinstance(first, dict):
+        return {k: torch.stack([v[k] for v in values]) for k in first}
+    if isinstance(first, AdamState):
+        steps = {v.step for v in values}
+        if len(steps) != 1:
+            raise ValueError(f"seeds with different optimizer step counts {sorted(steps)} cannot share an update")
+        return AdamState(exp_avg=[torch.stack(t) for t in zip(*(v.exp_avg for v in values), strict=True)],
+                         exp_avg_sq=[torch.stack(t) for t in zip(*(v.exp_avg_sq for v in values), strict=True)],
+                         step=first.step, betas=first.betas, eps=first.eps, lrs=list(first.lrs))
+    raise TypeError(f"cannot stack {type(first).__name__}")
+
+
+def stack_states(states: list[Any]) -> Any:
+    """One learner state (a dataclass of tensors, parameter dictionaries and Adam states) whose every tensor
+    has a leading seed dimension."""
+    kind = type(states[0])
+    return kind(**{f.name: _stack([getattr(s, f.name) for s in states]) for f in dataclasses.fields(kind)})
+
+
+def unstack_into(stacked: Any, states: list[Any]) -> None:
+    """Copy seed i of ``stacked`` back into ``states[i]``, in place (modules sharing storage see it)."""
+    with torch.no_grad():
+        for i, state in enumerate(states):
+            for f in dataclasses.fields(state):
+                own, many = getattr(state, f.name), getattr(stacked, f.name)
+                if isinstance(own, torch.Tensor):
+                    own.copy_(many[i])
+                elif isinstance(own, dict):
+                    for k, v in own.items():
+                        v.copy_(many[k][i])
+                else:
+                    for mine, theirs in zip(own.exp_avg + own.exp_avg_sq, many.exp_avg + many.exp_avg_sq,
+                                            strict=True):
+                        mine.copy_(theirs[i])
+                    own.step = many.step
+
+
+def adam_from_state_dict(saved: dict, like: AdamState, device: torch.device) -> AdamState:
+    optimizer = AdamState.from_state_dict(saved)
+    if len(optimizer.exp_avg) != len(like.exp_avg):
+        raise ValueError("optimizer state does not match the network")
+    optimizer.exp_avg = [t.to(device) for t in optimizer.exp_avg]
+    optimizer.exp_avg_sq = [t.to(device) for t in optimizer.exp_avg_sq]
+    return optimizer
+
+
+class StackedActor:
+    """Several seeds' exploration actions by one vectorised call of ``explore_fn(params, obs, noise)``."""
+
+    def __init__(self, explore_fn: Callable, params_of: Callable[[Any], Params], compile: bool = False):
+        self.params_of = params_of
+        self.params: Params = {}
+        self._explore = torch.func.vmap(explore_fn)
+        if compile:
+            self._explore = torch.compile(self._explore)
+
+    def stack(self, learners: list) -> StackedActor:
+        own = [self.params_of(learner) for learner in learners]
+        self.params = {k: torch.stack([p[k] for p in own]) for k in own[0]}
+        return self
+
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        obs_t = torch.as_tensor(obs, device=noise.device)[:, None]
+        return self._explore(self.params, obs_t, noise[:, None])[:, 0].cpu().numpy()
+
+
+# -- configuration ---------------------------------------------------------------------------------------
+@dataclass
+class BaselineConfig:
+    """The fields SAC and TD3 share: networks, optimizer, replay and the loop's rounds."""
+
+    hidden_sizes: tuple[int, ...] = field(default=(256, 256))
+    """Widths of the actor's and each critic's hidden layers (Table IV: (a) 256+256+256, (b) 256+256)."""
+    activation: Literal["relu", "tanh"] = "relu"
+    """Hidden activation (the paper's baselines use ReLU)."""
+    lr: float = 2e-4
+    """Adam learning rate of the actor, the critics (and SAC's temperature) (Table IV: (a) 1e-4, (b) 2e-4)."""
+    buffer_size: int = 2**17
+    """Replay capacity (Table IV: (a) 2^20, (b) 2^17)."""
+    batch_size: int = 128
+    """Minibatch size N of every update (Table IV: 128)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak rate of the target networks, theta' <- tau theta + (1 - tau) theta'."""
+    warmup_steps: int = 1024
+    """Uniformly random steps that fill the replay buffer before training (Appendix A: 1,024)."""
+    round_steps: int = 1024
+    """Exploration steps T per round (Table IV's "exploration step"; 1 for the usual one update per step)."""
+    iterations: int = 1024
+    """Updates K after each round's T steps (docs/paper-fidelity.md on how Table IV is read)."""
+    reward_scale: float = 1.0
+    """Multiply rewards by this before storing them."""
+    compile_update: bool = False
+    """Compile the update's gradient computations with torch.compile (on CUDA as CUDA graphs). Same update
+    to float32 rounding; the first updates pay the compilation time."""
+
+    def base_checks(self) -> list[tuple[bool, str]]:
+        return [
+            (len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
+             f"hidden_sizes must be positive widths, got {self.hidden_sizes}"),
+            (self.lr > 0.0 and math.isfinite(self.lr), f"lr must be positive, got {self.lr}"),
+            (self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}"),
+            (self.buffer_size >= self.batch_size,
+             f"buffer_size ({self.buffer_size}) must hold at least one batch ({self.batch_size})"),
+            (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
+            (0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}"),
+            (self.warmup_steps >= 1, f"warmup_steps must be >= 1, got {self.warmup_steps}"),
+            (self.round_steps >= 1, f"round_steps must be >= 1, got {self.round_steps}"),
+            (self.iterations >= 0, f"iterations must be >= 0, got {self.iterations}"),
+            (self.reward_scale > 0.0 and math.isfinite(self.reward_scale),
+             f"reward_scale must be positive, got {self.reward_scale}"),
+        ]
+
+    def to_dict(self) -> dict:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict):
+        return config_from_dict(cls, values, cls.__name__.removesuffix("Config"))
+
+
+def make_preset(config_class: type, presets: dict[str, dict], name: str, **overrides):
+    if name not in presets:
+        raise ConfigError(f"unknown preset {name!r}; choose one of: {', '.join(presets)}")
+    return config_class(**{**presets[name], **overrides})
+
+
+# -- the rounds' progress columns --------------------------------------------------------------------------
+PROGRESS_FIELDS = [
+    "env_steps", "updates", "rounds", "critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q_mean",
+    "actor_updates", "batch_size", "iterations", "train_episode_return", "steps_per_s", "updates_per_s",
+    "wall_time_s",
+]
+
+
+class BaselineRounds(RoundHooks):
+    """Constant K and N; the progress row from the learner's averaged metrics."""
+
+    def __init__(self, learner):
+        self.learner = learner
+
+    def round_row(self, run: OffPolicyRun, means: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any]]:
+        return self.learner.round_columns(means)
+
+
+# -- the agent -------------------------------------------------------------------------------------------
+class BaselineAgent:
+    """An off-policy baseline on one Box-action environment, on the shared loop; subclasses name the
+    algorithm (``algo``), its config class and build its learner."""
+
+    algo: str
+    config_class: type
+
+    def __init__(
+        self,
+        env: str | TaskSpec | gym.Env,
+        config=None,
+        *,
+        seed: int = 0,
+        device: str = "cpu",
+        target_return: float | None = None,
+        eval_every: int = 10_000,
+        eval_episodes: int | None = None,
+        run_dir: str | Path | None = None,
+        checkpoint_every: int = 10_000,
+        progress: bool = True,
+        tensorboard: bool = False,
+    ):
+        self.config = cfg = (config or self.config_class()).validate()
+        self.ctx = ctx = AgentContext(
+            env, seed=seed, device=device, target_return=target_return, eval_every=eval_every,
+            eval_episodes=eval_episodes, run_dir=run_dir, checkpoint_every=checkpoint_every, progress=progress,
+            tensorboard=tensorboard)
+        self.task, self.env, self.device = ctx.task, ctx.env, ctx.device
+        self.obs_dim, self.act_dim = ctx.obs_dim, ctx.act_dim
+        init_seed, act_seed, update_seed, warmup_seed, env_seed = seed_streams(ctx.seed, 5)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(init_seed)
+            self.learner = self.build_learner()
+        self.run = OffPolicyRun(
+            runner=EnvRunner(self.env, env_seed % 2**31, ctx.scaler),
+            buffer=ReplayBuffer(cfg.buffer_size, self.obs_dim, self.act_dim, self.device),
+            learner=self.learner,
+            settings=LoopSettings(warmup_steps=cfg.warmup_steps, round_steps=cfg.round_steps,
+                                  iterations=cfg.iterations, batch_size=cfg.batch_size,
+                                  reward_scale=cfg.reward_scale),
+            act_generator=torch.Generator(device=self.device).manual_seed(act_seed),
+            update_generator=torch.Generator(device=self.device).manual_seed(update_seed),
+            warmup_rng=np.random.default_rng(warmup_seed),
+            act_dim=self.act_dim,
+            hooks=BaselineRounds(self.learner),
+        )
+
+    def build_learner(self):
+        raise NotImplementedError
+
+    @property
+    def seed(self) -> int:
+        return self.ctx.seed
+
+    @property
+    def buffer(self) -> ReplayBuffer:
+        return self.run.buffer
+
+    @property
+    def trainable_params(self) -> int:
+        return count_parameters(self.learner.actor) + count_parameters(self.learner.critic)
+
+    @property
+    def env_steps(self) -> int:
+        """Environment samplings so far: warm-up included, evaluation excluded."""
+        return self.run.state.env_steps
+
+    def run_config(self, total_steps: int | None = None) -> dict[str, Any]:
+        return self.ctx.run_config(self.algo, total_steps, self.config.to_dict())
+
+    # -- acting ------------------------------------------------------------------------------------
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Action(s) in the environment's units for one observation (obs_dim,) or a batch (n, obs_dim).
+        Exploration actions draw their noise from this agent's acting stream."""
+        obs = np.asarray(obs, dtype=np.float32)
+        single = obs.ndim == 1
+        if obs.shape[-1] != self.obs_dim:
+            raise ValueError(f"observation has {obs.shape[-1]} features, the agent expects {self.obs_dim}")
+        obs_t = torch.as_tensor(obs[None] if single else obs, device=self.device)
+        if deterministic:
+            action = self.learner.act(obs_t)
+        else:
+            noise = torch.randn((obs_t.shape[0], self.act_dim), generator=self.run.act_generator, device=self.device)
+            action = self.learner.explore(obs_t, noise)
+        env_action = self.ctx.scaler.to_env(action.cpu().numpy())
+        return env_action[0] if single else env_action
+
+    def evaluate(self, n_episodes: int | None = None) -> EvalResult:
+        """The evaluation protocol: n episodes with deterministic actions on separate env instances."""
+        return self.ctx.evaluate(lambda o: self.predict(o, deterministic=True), n_episodes)
+
+    # -- training ----------------------------------------------------------------------------------
+    def session(self, total_steps: int) -> TrainingSession:
+        return TrainingSession(self, total_steps, PROGRESS_FIELDS)
+
+    def learn(self, total_steps: int):
+        """Train until ``total_steps`` environment samplings (warm-up included); a run directory's
+        checkpoint of the same run is resumed first."""
+        learn_together([self], total_steps)
+        return self
+
+    # -- persistence -------------------------------------------------------------------------------
+    def summary_extras(self) -> dict[str, Any]:
+        return {"updates": self.run.state.updates}
+
+    def summary(self) -> dict[str, Any]:
+        return summarise(self)
+
+    def save(self, path: str | Path, include_buffer: bool = False) -> Path:
+        """Write the agent (and, for resuming training, the replay buffer) atomically to ``path``."""
+        state = {"algo": self.algo, "config": self.config.to_dict(), **self.ctx.state(),
+                 **self.run.state_dict(include_buffer)}
+        return save_checkpoint(state, path)
+
+    def restore(self, state: dict[str, Any], buffer: bool = True) -> None:
+        try:
+            self.ctx.restore(state)
+            self.run.load_state_dict(state, buffer=buffer)
+        except CheckpointError:
+            raise
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise CheckpointError(f"checkpoint does not fit this agent: {exc}") from exc
+
+    @classmethod
+    def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
+             run_dir: str | Path | None = None, progress: bool = True):
+        """Re-create an agent from :meth:`save`'s file (its environment unless ``env`` is given)."""
+        state = load_checkpoint(path, algo=cls.algo)
+        task, kwargs = AgentContext.constructor_arguments(state, path)
+        try:
+            config = cls.config_class.from_dict(state["config"])
+        except KeyError as exc:
+            raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
+        agent = cls(env if env is not None else task, config, device=device,
+                    target_return=task.target_return if env is None else None, run_dir=run_dir,
+                    progress=progress, **kwargs)
+        agent.restore(state)
+        return agent
+
+    def close(self) -> None:
+        self.ctx.close()
+
+
+def learn_together(agents: list[BaselineAgent], total_steps: int) -> None:
+    """Train several seeds of one configuration in one process, their acting and updates batched (each
+    seed gets exactly what it would get alone; see :func:`siac.core.offpolicy.train_runs`)."""
+    if total_steps < 1:
+        raise ConfigError(f"total_steps must be >= 1, got {total_steps}")
+    shapes = {(type(a), a.obs_dim, a.act_dim, str(a.device)) for a in agents}
+    if not agents or len(shapes) != 1 or len({repr(a.config) for a in agents}) != 1:
+        raise ValueError("the seeds trained together must share the algorithm, environment, configuration "
+                         "and device")
+    train_runs([a.run for a in agents], total_steps, lambda i: agents[i].session(total_steps))
