@@ -266,7 +266,7 @@ def make_preset(config_class: type, presets: dict[str, dict], name: str, **overr
 # -- the rounds' progress columns --------------------------------------------------------------------------
 PROGRESS_FIELDS = [
     "env_steps", "updates", "rounds", "critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q_mean",
-    "actor_updates", "batch_size", "iterations", "train_episode_return", "steps_per_s", "updates_per_s",
+    "actor_update_share", "batch_size", "iterations", "train_episode_return", "steps_per_s", "updates_per_s",
     "wall_time_s",
 ]
 

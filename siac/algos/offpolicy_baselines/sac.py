@@ -223,6 +223,7 @@ def sac_update(actor: SquashedGaussianActor, critic: TwinQ, state: SACState, bat
         adam_on([state.critic], [critic_grads], state.critic_optimizer)
     (actor_grads, alpha_grad), actor_terms = actor_fn(actor, critic, state.actor, state.critic, state.log_alpha,
                                                       batch, noise_pi, hp)
+    actor_terms = ActorTerms(*(t.clone() for t in actor_terms))
     with torch.no_grad():
         adam_on([state.actor, state.log_alpha], [actor_grads, alpha_grad], state.actor_optimizer)
         polyak_(state.critic_target, state.critic, hp.tau)

@@ -270,7 +270,7 @@ class TD3Learner:
         share = means.get("actor_updated")
         actor = means["actor"] / share if share else None  # the mean over the updates with an actor step
         return {"critic_loss": means.get("critic"), "actor_loss": actor, "q_mean": means.get("q"),
-                "actor_updates": share}, {}
+                "actor_update_share": share}, {}
 
     def group_key(self) -> int:
         """Adam's bias correction and the delay are shared by a group: its members took as many steps."""
