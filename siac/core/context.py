@@ -5,7 +5,8 @@ the evaluation protocol, and the run directory with its schedule."""
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from .checkpoint import load_checkpoint
 from .envs import TaskSpec, env_spaces, make_env, resolve_task
 from .errors import CheckpointError, ConfigError
 from .evaluation import EvalResult, Evaluator
@@ -140,3 +142,33 @@ class AgentContext:
         if self._evaluator is not None:
             self._evaluator.close()
         self.env.close()
+
+
+@contextmanager
+def restoring() -> Iterator[None]:
+    """Around an agent's restore: a checkpoint whose state does not fit raises :class:`CheckpointError`."""
+    try:
+        yield
+    except CheckpointError:
+        raise
+    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+        raise CheckpointError(f"checkpoint does not fit this agent: {exc}") from exc
+
+
+def load_agent(agent_class: type, config_class: type, path: str | Path, env: str | TaskSpec | gym.Env | None, *,
+               algos: tuple[str, ...], device: str, run_dir: str | Path | None, progress: bool):
+    """Re-create an agent from its checkpoint at ``path`` (on its own task unless ``env`` is given): the
+    checkpoint must hold one of ``algos``; the agent is built from its configuration, then restored."""
+    state = load_checkpoint(path)
+    if state.get("algo") not in algos:
+        raise CheckpointError(f"{path} holds a {state.get('algo')!r} agent, not {' or '.join(map(repr, algos))}")
+    task, kwargs = AgentContext.constructor_arguments(state, path)
+    try:
+        config = config_class.from_dict(state["config"])
+    except KeyError as exc:
+        raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
+    agent = agent_class(env if env is not None else task, config, device=device,
+                        target_return=task.target_return if env is None else None, run_dir=run_dir,
+                        progress=progress, **kwargs)
+    agent.restore(state)
+    return agent

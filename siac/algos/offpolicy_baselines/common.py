@@ -24,17 +24,18 @@ from torch import nn
 from torch.func import functional_call
 
 from siac.core.buffer import ReplayBuffer
-from siac.core.checkpoint import load_checkpoint, save_checkpoint
+from siac.core.checkpoint import save_checkpoint
 from siac.core.configs import config_from_dict, config_to_dict
-from siac.core.context import AgentContext, seed_streams
+from siac.core.context import AgentContext, load_agent, restoring, seed_streams
 from siac.core.envs import TaskSpec
-from siac.core.errors import CheckpointError, ConfigError
+from siac.core.errors import ConfigError
 from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters, mlp
 from siac.core.offpolicy import LoopSettings, OffPolicyRun, RoundHooks, train_runs
 from siac.core.optim import AdamState, adam_step_
 from siac.core.session import TrainingSession, summarise
+from siac.core.types import Batch
 
 Params = dict[str, torch.Tensor]
 
@@ -281,6 +282,26 @@ class BaselineRounds(RoundHooks):
         return self.learner.round_columns(means)
 
 
+class ActorCriticGroup:
+    """Several seeds' learners (SAC's or TD3's) updated by one vectorised call each for the critic and the
+    actor: ``update_fn(actor, critic, state, batch, noise, hp, critic_fn, actor_fn)`` on their stacked state
+    with the vectorised gradient functions; each seed gets exactly the update it would get alone."""
+
+    def __init__(self, learners: list, update_fn: Callable):
+        self.learners, self.update_fn = learners, update_fn
+        self.stacked = stack_states([learner.state for learner in learners])
+        self.critic_fn, self.actor_fn = learners[0].gradient_functions_many()
+
+    def update(self, batch: Batch, noise: torch.Tensor) -> list:
+        first = self.learners[0]
+        terms = self.update_fn(first.actor, first.critic, self.stacked, batch, noise, first.hp, self.critic_fn,
+                               self.actor_fn)
+        return [type(terms)(*(t[i] for t in terms)) for i in range(len(self.learners))]
+
+    def close(self) -> None:
+        unstack_into(self.stacked, [learner.state for learner in self.learners])
+
+
 # -- the agent -------------------------------------------------------------------------------------------
 class BaselineAgent:
     """An off-policy baseline on one Box-action environment, on the shared loop; subclasses name the
@@ -397,29 +418,16 @@ class BaselineAgent:
         return save_checkpoint(state, path)
 
     def restore(self, state: dict[str, Any], buffer: bool = True) -> None:
-        try:
+        with restoring():
             self.ctx.restore(state)
             self.run.load_state_dict(state, buffer=buffer)
-        except CheckpointError:
-            raise
-        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            raise CheckpointError(f"checkpoint does not fit this agent: {exc}") from exc
 
     @classmethod
     def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
              run_dir: str | Path | None = None, progress: bool = True):
         """Re-create an agent from :meth:`save`'s file (its environment unless ``env`` is given)."""
-        state = load_checkpoint(path, algo=cls.algo)
-        task, kwargs = AgentContext.constructor_arguments(state, path)
-        try:
-            config = cls.config_class.from_dict(state["config"])
-        except KeyError as exc:
-            raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
-        agent = cls(env if env is not None else task, config, device=device,
-                    target_return=task.target_return if env is None else None, run_dir=run_dir,
-                    progress=progress, **kwargs)
-        agent.restore(state)
-        return agent
+        return load_agent(cls, cls.config_class, path, env, algos=(cls.algo,), device=device, run_dir=run_dir,
+                          progress=progress)
 
     def close(self) -> None:
         self.ctx.close()

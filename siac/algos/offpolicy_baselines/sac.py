@@ -31,6 +31,7 @@ from siac.core.optim import AdamState
 from siac.core.types import Batch
 
 from .common import (
+    ActorCriticGroup,
     BaselineAgent,
     BaselineConfig,
     Params,
@@ -45,8 +46,6 @@ from .common import (
     frozen_copy,
     make_preset,
     polyak_,
-    stack_states,
-    unstack_into,
 )
 
 
@@ -310,8 +309,8 @@ class SACLearner:
         """Adam's bias correction is shared by a group: its members must have taken as many steps."""
         return self.state.critic_optimizer.step
 
-    def group(self, learners: list[SACLearner]) -> SACLearnerGroup:
-        return SACLearnerGroup(learners)
+    def group(self, learners: list[SACLearner]) -> ActorCriticGroup:
+        return ActorCriticGroup(learners, sac_update)
 
     def group_actor(self) -> StackedActor:
         return StackedActor(lambda p, o, n: explore_with(self.actor, p, o, n), lambda learner: learner.state.actor,
@@ -334,24 +333,6 @@ class SACLearner:
                                                            device)
         self.state.actor_optimizer = adam_from_state_dict(saved["actor_optimizer"], self.state.actor_optimizer,
                                                           device)
-
-
-class SACLearnerGroup:
-    """Several seeds' SAC learners updated by one vectorised call each for the critic and the actor."""
-
-    def __init__(self, learners: list[SACLearner]):
-        self.learners = learners
-        self.stacked = stack_states([learner.state for learner in learners])
-        self.critic_fn, self.actor_fn = learners[0].gradient_functions_many()
-
-    def update(self, batch: Batch, noise: torch.Tensor) -> list[SACTerms]:
-        first = self.learners[0]
-        terms = sac_update(first.actor, first.critic, self.stacked, batch, noise, first.hp, self.critic_fn,
-                           self.actor_fn)
-        return [SACTerms(*(t[i] for t in terms)) for i in range(len(self.learners))]
-
-    def close(self) -> None:
-        unstack_into(self.stacked, [learner.state for learner in self.learners])
 
 
 class SAC(BaselineAgent):

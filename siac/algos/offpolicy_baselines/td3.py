@@ -29,6 +29,7 @@ from siac.core.optim import AdamState
 from siac.core.types import Batch
 
 from .common import (
+    ActorCriticGroup,
     BaselineAgent,
     BaselineConfig,
     DeterministicActor,
@@ -43,8 +44,6 @@ from .common import (
     frozen_copy,
     make_preset,
     polyak_,
-    stack_states,
-    unstack_into,
 )
 
 
@@ -276,8 +275,8 @@ class TD3Learner:
         """Adam's bias correction and the delay are shared by a group: its members took as many steps."""
         return self.state.critic_optimizer.step
 
-    def group(self, learners: list[TD3Learner]) -> TD3LearnerGroup:
-        return TD3LearnerGroup(learners)
+    def group(self, learners: list[TD3Learner]) -> ActorCriticGroup:
+        return ActorCriticGroup(learners, td3_update)
 
     def group_actor(self) -> StackedActor:
         sigma = self.exploration_noise
@@ -297,24 +296,6 @@ class TD3Learner:
                                                            self.device)
         self.state.actor_optimizer = adam_from_state_dict(saved["actor_optimizer"], self.state.actor_optimizer,
                                                           self.device)
-
-
-class TD3LearnerGroup:
-    """Several seeds' TD3 learners updated by one vectorised call each for the critic and the actor."""
-
-    def __init__(self, learners: list[TD3Learner]):
-        self.learners = learners
-        self.stacked = stack_states([learner.state for learner in learners])
-        self.critic_fn, self.actor_fn = learners[0].gradient_functions_many()
-
-    def update(self, batch: Batch, noise: torch.Tensor) -> list[TD3Terms]:
-        first = self.learners[0]
-        terms = td3_update(first.actor, first.critic, self.stacked, batch, noise, first.hp, self.critic_fn,
-                           self.actor_fn)
-        return [TD3Terms(*(t[i] for t in terms)) for i in range(len(self.learners))]
-
-    def close(self) -> None:
-        unstack_into(self.stacked, [learner.state for learner in self.learners])
 
 
 class TD3(BaselineAgent):

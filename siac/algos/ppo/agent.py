@@ -16,10 +16,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from siac.core.checkpoint import load_checkpoint, save_checkpoint
-from siac.core.context import AgentContext, seed_streams
+from siac.core.checkpoint import save_checkpoint
+from siac.core.context import AgentContext, load_agent, restoring, seed_streams
 from siac.core.envs import TaskSpec
-from siac.core.errors import CheckpointError
 from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters
@@ -174,7 +173,7 @@ class PPO:
         return save_checkpoint(self._state(include_buffer), path)
 
     def restore(self, state: dict[str, Any]) -> None:
-        try:
+        with restoring():
             self.ctx.restore(state)
             self.learner.load_state_dict(state["learner"])
             self.loop = PPOLoopState(**state["loop"])
@@ -183,27 +182,12 @@ class PPO:
             self.update_generator.set_state(state["rng"]["update"])
             if "rollout" in state:
                 self.rollout.load_state_dict(state["rollout"])
-        except CheckpointError:
-            raise
-        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            raise CheckpointError(f"checkpoint does not fit this agent: {exc}") from exc
 
     @classmethod
     def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
              run_dir: str | Path | None = None, progress: bool = True) -> PPO:
-        state = load_checkpoint(path)
-        if state.get("algo") not in ("ppo", "a2c"):
-            raise CheckpointError(f"{path} holds a {state.get('algo')!r} agent, not PPO or A2C")
-        task, kwargs = AgentContext.constructor_arguments(state, path)
-        try:
-            config = PPOConfig.from_dict(state["config"])
-        except KeyError as exc:
-            raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
-        agent = cls(env if env is not None else task, config, device=device,
-                    target_return=task.target_return if env is None else None, run_dir=run_dir,
-                    progress=progress, **kwargs)
-        agent.restore(state)
-        return agent
+        return load_agent(cls, PPOConfig, path, env, algos=("ppo", "a2c"), device=device, run_dir=run_dir,
+                          progress=progress)
 
     def close(self) -> None:
         self.ctx.close()

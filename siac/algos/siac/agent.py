@@ -23,10 +23,10 @@ import numpy as np
 import torch
 
 from siac.core.buffer import ReplayBuffer
-from siac.core.checkpoint import load_checkpoint, save_checkpoint
-from siac.core.context import AgentContext, seed_streams
+from siac.core.checkpoint import save_checkpoint
+from siac.core.context import AgentContext, load_agent, restoring, seed_streams
 from siac.core.envs import TaskSpec, make_env
-from siac.core.errors import CheckpointError, ConfigError
+from siac.core.errors import ConfigError
 from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters
@@ -211,29 +211,16 @@ class SIAC:
 
     def restore(self, state: dict[str, Any], buffer: bool = True) -> None:
         """Continue from a checkpoint's state (see :meth:`save`)."""
-        try:
+        with restoring():
             self.ctx.restore(state)
             self.run.load_state_dict(state, buffer=buffer)
-        except CheckpointError:
-            raise
-        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            raise CheckpointError(f"checkpoint does not fit this agent: {exc}") from exc
 
     @classmethod
     def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
              run_dir: str | Path | None = None, progress: bool = True) -> SIAC:
         """Re-create an agent from :meth:`save`'s file (its environment unless ``env`` is given)."""
-        state = load_checkpoint(path, algo=ALGO)
-        task, kwargs = AgentContext.constructor_arguments(state, path)
-        try:
-            config = SIACConfig.from_dict(state["config"])
-        except KeyError as exc:
-            raise CheckpointError(f"{path} lacks agent fields: {exc}") from exc
-        agent = cls(env if env is not None else task, config, device=device,
-                    target_return=task.target_return if env is None else None, run_dir=run_dir,
-                    progress=progress, **kwargs)
-        agent.restore(state)
-        return agent
+        return load_agent(cls, SIACConfig, path, env, algos=(ALGO,), device=device, run_dir=run_dir,
+                          progress=progress)
 
     def close(self) -> None:
         self.ctx.close()
