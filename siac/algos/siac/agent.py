@@ -83,11 +83,14 @@ class SIAC:
             torch.manual_seed(init_seed)
             net = self._build_network().to(self.device)
         self.learner = SIACLearner(
-            net, lr=cfg.lr, shared_lr_scale=cfg.shared_lr_scale, initial_alpha=cfg.initial_alpha,
+            net, lr=cfg.lr, shared_lr_scale=cfg.shared_lr_scale,
+            initial_alpha=cfg.resolved_initial_alpha(self.act_dim),
             hp=UpdateHyper(gamma=cfg.gamma, tau=cfg.tau, polyak=cfg.polyak,
                            target_entropy=cfg.resolved_target_entropy(self.act_dim),
                            actor_q_source=cfg.actor_q_source,
-                           reliability_override=cfg.reliability_override),
+                           reliability_override=cfg.reliability_override,
+                           critic_loss_sum=cfg.critic_loss_sum, actor_skip=cfg.actor_skip,
+                           temperature_loss_scale=cfg.temperature_loss_scale),
             compile=cfg.compile_update, precision=cfg.precision,
         )
         self.helper: MixedExplorationHelper | None = None

@@ -49,8 +49,9 @@ class SIACConfig:
     target_entropy: Literal["log-dim", "neg-dim"] | float = "log-dim"
     """Entropy target of the automatic temperature: 'log-dim' is +log(dim a) (the paper's SAC setting and
     the authors' code), 'neg-dim' is SAC's usual -dim(a), or a number."""
-    initial_alpha: float = 1.0
-    """Initial entropy temperature alpha."""
+    initial_alpha: Literal["neg-e-log-dim"] | float = 1.0
+    """Initial entropy temperature alpha: a number, or 'neg-e-log-dim' for exp(-e * ln dim a) = (dim a)^-e,
+    the authors' code's value (0.152 for a 2-D action, 0.023 for 4-D)."""
     internal: InternalKind = "densenet"
     """Internal network: 'densenet' (L2 and up) or 'mlp' (level L1)."""
     activation: Activation = "hardswish"
@@ -91,6 +92,18 @@ class SIACConfig:
     reliability_override: float | None = None
     """Fix lambda to this value instead of exp(-L-bar^2) (for controls such as lambda = 0; the paper adapts
     it). L-bar is still tracked and logged."""
+    critic_loss_sum: bool = False
+    """Step on the sum g(y - Q1) + g(y - Q2) of the twin critics' losses (twice L, the authors' code) instead
+    of their average L; L-bar and lambda are computed from the average L either way. The actor's term
+    lambda J keeps its weight, so the critic's share of the shared blocks' gradient doubles."""
+    actor_skip: Literal["never", "ttur"] = "never"
+    """Leave the actor term lambda J out of some updates: 'never' (the paper), or 'ttur', the authors' code's
+    rule: update c (c = 1, 2, ...) of a round's update phase includes it only if a / c < 1 / (2 - lambda),
+    a being the number of earlier updates of the phase that included it (about a fraction 1 / (2 - lambda)
+    of the updates: all at lambda = 1, half at lambda = 0)."""
+    temperature_loss_scale: Literal["one", "lambda"] = "one"
+    """Weight of the temperature loss: 'one' (SAC's loss, as the paper), or 'lambda' (multiplied by the
+    update's lambda, as the authors' code)."""
     reward_scale: float = 1.0
     """Multiply rewards by this before storing them (the paper uses 1). The smooth-L1 critic loss, and so
     lambda, depends on the reward scale: lower it if lambda stays near 0."""
@@ -121,7 +134,12 @@ class SIACConfig:
             (0.0 < self.polyak <= 1.0, f"polyak (eta) must be in (0, 1], got {self.polyak}"),
             (0.0 < self.kappa <= 1.0, f"kappa must be in (0, 1], got {self.kappa}"),
             (self.warmup_steps >= 1, f"warmup_steps must be >= 1, got {self.warmup_steps}"),
-            (self.initial_alpha > 0.0, f"initial_alpha must be positive, got {self.initial_alpha}"),
+            (self.initial_alpha == "neg-e-log-dim"
+             or (not isinstance(self.initial_alpha, str) and self.initial_alpha > 0.0),
+             f"initial_alpha must be positive or 'neg-e-log-dim', got {self.initial_alpha!r}"),
+            (self.actor_skip in ("never", "ttur"), f"actor_skip must be 'never' or 'ttur', got {self.actor_skip!r}"),
+            (self.temperature_loss_scale in ("one", "lambda"),
+             f"temperature_loss_scale must be 'one' or 'lambda', got {self.temperature_loss_scale!r}"),
             (self.reliability_override is None or 0.0 <= self.reliability_override <= 1.0,
              f"reliability_override must be in [0, 1], got {self.reliability_override}"),
             (self.precision in ("fp32", "bf16"), f"precision must be 'fp32' or 'bf16', got {self.precision!r}"),
@@ -153,6 +171,11 @@ class SIACConfig:
             return -float(act_dim)
         return float(self.target_entropy)
 
+    def resolved_initial_alpha(self, act_dim: int) -> float:
+        if self.initial_alpha == "neg-e-log-dim":
+            return math.exp(-math.e * math.log(act_dim))
+        return float(self.initial_alpha)
+
     def to_dict(self) -> dict:
         return config_to_dict(self)
 
@@ -161,8 +184,35 @@ class SIACConfig:
         return config_from_dict(cls, values, "SIAC")
 
 
+#: Where the ``authors`` preset's values come from. ER = github.com/AI4Finance-Foundation/ElegantRL; the
+#: InterSAC version is ER commit 006ed90cde298fe21d1c79265e86d61ff8156242 (2021-03-17), whose
+#: elegantrl/agent.py (``AgentBase.__init__``, ``AgentInterSAC``) and elegantrl/run.py (``Arguments``) are
+#: cited by line. docs/usage.md and docs/paper-fidelity.md list what that code does and is not adopted.
+_AUTHORS = dict(
+    # l5's levels: DenseNet, hard-swish, batch and iteration growth, mixed exploration (the authors' code has
+    # no on-policy helper; the preset keeps the paper's, so that it differs from l5 only in the settings).
+    internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True,
+    polyak=2**-8,  # ER 006ed90 elegantrl/agent.py:44 AgentBase.__init__, soft_update_tau = 2 ** -8 (used at :751)
+    tau=0.005,  # ER 006ed90 elegantrl/agent.py:725 obj_c = 0.995 obj_c + 0.005 (sum of twin losses) / 2
+    critic_loss_sum=True,  # ER 006ed90 elegantrl/agent.py:723 obj_critic = criterion(q1) + criterion(q2)
+    actor_skip="ttur",  # ER 006ed90 elegantrl/agent.py:736 if update_a / update_c < 1 / (2 - reliable_lambda)
+    temperature_loss_scale="lambda",  # ER 006ed90 elegantrl/agent.py:731 obj_alpha = (... * reliable_lambda)
+    initial_alpha="neg-e-log-dim",  # ER 006ed90 elegantrl/agent.py:672 alpha_log = -log(action_dim) * e
+    target_entropy="log-dim",  # ER 006ed90 elegantrl/agent.py:671 target_entropy = log(action_dim)
+    actor_q_source="target",  # ER 006ed90 elegantrl/agent.py:739 q from self.act_target.get_q1_q2
+    shared_lr_scale=0.9,  # ER 006ed90 elegantrl/agent.py:680,682 enc_s and net at learning_rate * 0.9
+    batch_size=2**8,  # ER 006ed90 elegantrl/run.py:32 Arguments.batch_size = 2 ** 8
+    round_steps=2**10,  # ER 006ed90 elegantrl/run.py:34 Arguments.target_step = 2 ** 10
+    iterations=2**10,  # ER 006ed90 elegantrl/agent.py:711 train_steps = target_step * k * repeat_times (2 ** 0)
+    buffer_size=2**17,  # ER 006ed90 elegantrl/run.py:35 Arguments.max_memo = 2 ** 17
+    # ER b4889adc3d149a45b15dfdb58e3c239d9f1622f0 (2020-10-27) AgentRun.py:901, run_continuous_action's
+    # LunarLanderContinuous-v2 block: reward_scale = 2 ** -1 (BipedalWalker-v3 there: 2 ** 0).
+    reward_scale=2**-1,
+)
+
 #: Table II, cumulative: L1 MLP internal network + adaptive objective; L2 DenseNet; L3 + mixed exploration;
 #: L4 + hard-swish; L5 + batch/iteration growth. ``l5-no-mixed`` is L5 without mixed exploration.
+#: ``authors`` is L5 with the settings of the authors' public InterSAC code (see ``_AUTHORS``).
 PRESETS: dict[str, dict] = {
     "l1": dict(internal="mlp", activation="relu", batch_growth=False, mixed_exploration=False),
     "l2": dict(internal="densenet", activation="relu", batch_growth=False, mixed_exploration=False),
@@ -171,6 +221,7 @@ PRESETS: dict[str, dict] = {
     "l5": dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True),
     "l5-no-mixed": dict(internal="densenet", activation="hardswish", batch_growth=True,
                         mixed_exploration=False),
+    "authors": _AUTHORS,
 }
 DEFAULT_PRESET = "l5"
 PRESET_DESCRIPTIONS = {
@@ -180,6 +231,7 @@ PRESET_DESCRIPTIONS = {
     "l4": "L3 + hard-swish",
     "l5": "L4 + batch-size and iteration growth: the full paper algorithm (default)",
     "l5-no-mixed": "everything of L5 except mixed exploration",
+    "authors": "L5 with the settings of the authors' public InterSAC code (ElegantRL), not the paper's Table III",
 }
 
 

@@ -25,6 +25,7 @@ from siac.core.types import Batch
 
 from .losses import (
     actor_objective,
+    actor_term_included,
     adaptive_objective,
     critic_loss,
     reliability,
@@ -47,6 +48,10 @@ class UpdateHyper:
     target_entropy: float
     actor_q_source: Literal["online-detached", "target"] = "online-detached"
     reliability_override: float | None = None  # a fixed lambda, for controls
+    # The authors' code's variants (SIACConfig's fields of the same names); the defaults are the paper's update.
+    critic_loss_sum: bool = False  # step on g(y - Q1) + g(y - Q2), twice L; L-bar and lambda keep L
+    actor_skip: Literal["never", "ttur"] = "never"  # "ttur": losses.actor_term_included decides per update
+    temperature_loss_scale: Literal["one", "lambda"] = "one"  # "lambda": the temperature loss times lambda
 
 
 class LossTerms(NamedTuple):
@@ -59,6 +64,7 @@ class LossTerms(NamedTuple):
     loss_average: torch.Tensor  # the new L-bar
     log_prob: torch.Tensor  # log pi(a|s) of the actions inside J, detached
     q: torch.Tensor  # Q1(s, a) of the batch's actions, detached
+    actor_included: torch.Tensor  # 1.0 where J enters Z in this update (always, unless actor_skip is on)
 
 
 def compute_target(net: IntegratedNetwork, target_params: Params, batch: Batch, noise_next: torch.Tensor,
@@ -81,6 +87,7 @@ def compute_loss_terms(
     target: torch.Tensor,
     noise_pi: torch.Tensor,
     hp: UpdateHyper,
+    actor_counts: torch.Tensor | None = None,
 ) -> LossTerms:
     """Lines 31-33: L on the critic path, lambda from L before the step, J on the actor path.
 
@@ -88,6 +95,9 @@ def compute_loss_terms(
     through Q(s, a), the actor objective through pi(s). Inside J the Q values are computed with frozen
     critic-path parameters (``actor_q_source``), so J cannot move the critic: it reaches the network only
     through the sampled action and its log-probability.
+
+    ``actor_counts`` = (updates of this phase that included J, updates of this phase so far) feeds
+    ``actor_skip="ttur"``; ``temperature_loss_scale="lambda"`` multiplies the temperature loss by lambda.
     """
     alpha = log_alpha.exp().detach()
     state_code, (q1, q2), (mean, log_std) = call_with_params(net, params, "both_paths", batch.obs, batch.action)
@@ -106,8 +116,16 @@ def compute_loss_terms(
         q1_pi, q2_pi = call_with_params(net, frozen, "q_from_code", target_code, action)
     objective = actor_objective(q1_pi, q2_pi, log_prob, alpha)
     alpha_loss = temperature_loss(log_alpha, log_prob.detach(), hp.target_entropy)
+    if hp.temperature_loss_scale == "lambda":
+        alpha_loss = reliability * alpha_loss
+    if hp.actor_skip == "ttur":
+        if actor_counts is None:
+            raise ValueError("actor_skip='ttur' needs the phase's actor_counts")
+        included = actor_term_included(actor_counts[0], actor_counts[1], reliability)
+    else:
+        included = torch.ones_like(reliability)
     return LossTerms(critic=loss, actor=objective, temperature=alpha_loss, reliability=reliability,
-                     loss_average=new_average, log_prob=log_prob.detach(), q=q1.detach())
+                     loss_average=new_average, log_prob=log_prob.detach(), q=q1.detach(), actor_included=included)
 
 
 @dataclass
@@ -119,12 +137,22 @@ class LearnerState:
     log_alpha: torch.Tensor
     optimizer: AdamState
     loss_average: torch.Tensor  # L-bar, a 0-d tensor so that the update needs no host value
+    # (updates of this round's phase that included J, updates of the phase so far), for actor_skip="ttur"
+    actor_counts: torch.Tensor | None = None
 
 
-def _objective(net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp):
-    """Z + the temperature loss (what the step descends), with the terms as auxiliary output."""
-    terms = compute_loss_terms(net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp)
-    total = adaptive_objective(terms.critic, terms.actor, terms.reliability) + terms.temperature
+def _objective(net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp, actor_counts):
+    """Z + the temperature loss (what the step descends), with the terms as auxiliary output.
+
+    With ``critic_loss_sum`` the step takes the critic term as g(y - Q1) + g(y - Q2) = 2L (the authors'
+    code), while L-bar and lambda are computed from L. With ``actor_skip="ttur"`` J's weight is
+    lambda * ``actor_included``, so an update that skips J has exactly no actor gradient.
+    """
+    terms = compute_loss_terms(net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp,
+                               actor_counts)
+    critic = 2.0 * terms.critic if hp.critic_loss_sum else terms.critic  # exact: a power of two
+    weight = terms.reliability * terms.actor_included if hp.actor_skip == "ttur" else terms.reliability
+    total = adaptive_objective(critic, terms.actor, weight) + terms.temperature
     return total, terms
 
 
@@ -143,20 +171,25 @@ def loss_gradients(
     noise_next: torch.Tensor,
     noise_pi: torch.Tensor,
     hp: UpdateHyper,
+    actor_counts: torch.Tensor | None = None,
 ) -> tuple[Gradients, LossTerms]:
     """Lines 29-33: the target, the loss terms and the gradients of Z + temperature loss with respect to
-    (phi, log alpha). No side effects, so it can be vectorised over seeds or compiled."""
+    (phi, log alpha). No side effects, so it can be vectorised over seeds or compiled. ``actor_counts`` is
+    needed only with ``hp.actor_skip="ttur"`` (see :func:`compute_loss_terms`)."""
     alpha = log_alpha.exp().detach()
     target = compute_target(net, target_params, batch, noise_next, alpha, hp.gamma)
     return grad(_objective, argnums=(1, 2), has_aux=True)(
-        net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp)
+        net, params, log_alpha, target_params, loss_average, batch, target, noise_pi, hp, actor_counts)
 
 
-def loss_gradients_many(net, params, log_alpha, target_params, loss_average, batch, noise_next, noise_pi, hp):
+def loss_gradients_many(net, params, log_alpha, target_params, loss_average, batch, noise_next, noise_pi, hp,
+                        actor_counts=None):
     """:func:`loss_gradients` for S seeds at once: every argument but ``net`` and ``hp`` has a leading seed
     dimension, and one vectorised call (``torch.func.vmap``) gives each seed exactly its own gradients."""
-    return torch.func.vmap(loss_gradients, in_dims=(None, 0, 0, 0, 0, 0, 0, 0, None), randomness="error")(
-        net, params, log_alpha, target_params, loss_average, batch, noise_next, noise_pi, hp)
+    counts_dim = None if actor_counts is None else 0
+    return torch.func.vmap(loss_gradients, in_dims=(None, 0, 0, 0, 0, 0, 0, 0, None, counts_dim),
+                           randomness="error")(
+        net, params, log_alpha, target_params, loss_average, batch, noise_next, noise_pi, hp, actor_counts)
 
 
 def gradient_function(*, many: bool = False, compile: bool = False, precision: Precision = "fp32",
@@ -193,9 +226,16 @@ def siac_update(
     gradients: GradientFn = loss_gradients,
 ) -> LossTerms:
     """One iteration k of Algorithm 1 (lines 29-35), in place on ``state``; returns the loss terms."""
-    grads, terms = gradients(net, state.params, state.log_alpha, state.target_params, state.loss_average,
-                             batch, noise_next, noise_pi, hp)
+    args = (net, state.params, state.log_alpha, state.target_params, state.loss_average, batch, noise_next,
+            noise_pi, hp)
+    if hp.actor_skip == "ttur":
+        args += (state.actor_counts,)
+    grads, terms = gradients(*args)
     _apply_step(state, grads, terms.loss_average, hp)
+    if hp.actor_skip == "ttur":
+        # This update counts towards the phase's totals: J's inclusions and the updates.
+        state.actor_counts = state.actor_counts + torch.stack(
+            [terms.actor_included, torch.ones_like(terms.actor_included)], dim=-1)
     return terms
 
 
@@ -231,6 +271,7 @@ class SIACLearner:
             params=params, target_params=target_params, log_alpha=log_alpha,
             optimizer=AdamState.zeros_like([*params.values(), log_alpha], lrs),
             loss_average=torch.tensor(1.0, device=device),  # line 3: L-bar <- 1, lambda <- 1/e
+            actor_counts=torch.zeros(2, device=device) if hp.actor_skip == "ttur" else None,
         )
         self.compile, self.precision = compile, precision
         self.gradients = gradient_function(compile=compile, precision=precision, device_type=device.type)
@@ -242,6 +283,12 @@ class SIACLearner:
             self._gradients_many = gradient_function(many=True, compile=self.compile, precision=self.precision,
                                                      device_type=self.state.log_alpha.device.type)
         return self._gradients_many
+
+    def begin_update_phase(self) -> None:
+        """A round's update phase starts: ``actor_skip="ttur"`` counts from zero again (as the authors'
+        code's counters restart with each call of its update function)."""
+        if self.state.actor_counts is not None:
+            self.state.actor_counts = torch.zeros_like(self.state.actor_counts)
 
     @property
     def alpha(self) -> float:
@@ -290,13 +337,16 @@ class SIACLearner:
         return StackedPolicy(self.net, compile=self.compile)
 
     def state_dict(self) -> dict:
-        return {
+        state = {
             "net": self.net.state_dict(),
             "target_net": self.target_net.state_dict(),
             "log_alpha": self.state.log_alpha.clone(),
             "optimizer": self.state.optimizer.state_dict(),
             "loss_average": self.state.loss_average.clone(),
         }
+        if self.state.actor_counts is not None:
+            state["actor_counts"] = self.state.actor_counts.clone()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         self.net.load_state_dict(state["net"])
@@ -311,6 +361,10 @@ class SIACLearner:
         optimizer.exp_avg_sq = [t.to(device) for t in optimizer.exp_avg_sq]
         self.state.optimizer = optimizer
         self.state.loss_average = state["loss_average"].to(device).clone()
+        if self.state.actor_counts is not None:
+            if "actor_counts" not in state:
+                raise ValueError("checkpoint lacks the actor counts that actor_skip='ttur' needs")
+            self.state.actor_counts = state["actor_counts"].to(device).clone()
 
 
 # -- many seeds at once ------------------------------------------------------------------------------
@@ -331,6 +385,7 @@ def stack_states(states: list[LearnerState]) -> LearnerState:
         log_alpha=torch.stack([s.log_alpha for s in states]),
         optimizer=optimizer,
         loss_average=torch.stack([s.loss_average for s in states]),
+        actor_counts=None if first.actor_counts is None else torch.stack([s.actor_counts for s in states]),
     )
 
 
@@ -349,6 +404,8 @@ def unstack_into(stacked: LearnerState, states: list[LearnerState]) -> None:
                 own.copy_(many[i])
             state.optimizer.step = stacked.optimizer.step
             state.loss_average = stacked.loss_average[i].clone()
+            if stacked.actor_counts is not None:
+                state.actor_counts = stacked.actor_counts[i].clone()
 
 
 class SIACLearnerGroup:

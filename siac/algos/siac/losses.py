@@ -82,3 +82,17 @@ def temperature_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_ent
     when the policy's entropy -E[log pi] is below the target and lowers it when above.
     """
     return -(log_alpha * (log_prob + target_entropy)).mean()
+
+
+def actor_term_included(actor_updates: torch.Tensor, phase_updates: torch.Tensor,
+                        reliability: torch.Tensor) -> torch.Tensor:
+    """1.0 where the actor term enters this update, else 0.0: the "auto TTUR" rule of the authors' code
+    (ElegantRL 006ed90, elegantrl/agent.py, ``AgentInterSAC.update_net``).
+
+    Update c = ``phase_updates`` + 1 of a round's update phase (c = 1, 2, ...) includes the actor term iff
+    a / c < 1 / (2 - lambda), where a = ``actor_updates`` is the number of earlier updates of the phase that
+    included it. Over a phase about a fraction 1 / (2 - lambda) of the updates train the actor: all of
+    them at lambda = 1, about half at lambda = 0. Not in the paper.
+    """
+    return (actor_updates / (phase_updates + 1.0) < 1.0 / (2.0 - reliability)).to(reliability.dtype)
+

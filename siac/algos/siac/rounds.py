@@ -86,6 +86,7 @@ class SIACRounds(RoundHooks):
             # Line 37: the helper learns in Part II of a round it explored in and stays enabled for.
             self.helper_update_due = helping and decision.enable
             helper.enabled = decision.enable
+        self.learner.begin_update_phase()
         # Line 27: rho, K and N from the buffer fill, once per round.
         self.rho, iterations, batch_size = growth_schedule(
             len(run.buffer), run.buffer.capacity, cfg.iterations, cfg.batch_size, cfg.batch_growth)
