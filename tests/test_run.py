@@ -144,8 +144,13 @@ def test_a_run_directory_written_before_runspec_resumes(tmp_path):
         assert run_dir.prepare(agent.run_config(spec.total_steps)) is False  # the same run; no checkpoint
         rewritten = run_dir.read_config()
         assert rewritten["preset"] == "l5" and rewritten["total_steps"] == 400_000
-        assert {k: v for k, v in rewritten.items() if k in legacy and k != "total_steps"} == {
-            k: v for k, v in legacy.items() if k != "total_steps"}
+        assert {k: v for k, v in rewritten.items() if k in legacy and k not in ("total_steps", "siac")} == {
+            k: v for k, v in legacy.items() if k not in ("total_steps", "siac")}
+        # SIAC options added since then are written with their defaults, which keep the older behaviour
+        added = set(rewritten["siac"]) - set(legacy["siac"])
+        assert {k: v for k, v in rewritten["siac"].items() if k not in added} == legacy["siac"]
+        defaults = SIACConfig().to_dict()
+        assert {k: rewritten["siac"][k] for k in added} == {k: defaults[k] for k in added}
         assert run_dir.format_version() == 2
     finally:
         agent.close()
