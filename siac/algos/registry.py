@@ -64,6 +64,10 @@ def _register_builtin() -> None:
         presets = {k: f"Table IV variant ({k[-1]})" for k in ppo_pkg.PRESETS if k.startswith(name)}
         register_algorithm(AlgorithmEntry(
             name, label, ppo_pkg.PPOConfig, presets, f"{name}-b", ppo_pkg.preset, ppo_pkg.PPO))
+    from siac.anchors import algorithm_entries  # Stable-Baselines3's algorithms (optional packages)
+
+    for entry in algorithm_entries():
+        register_algorithm(entry)
 
 
 _register_builtin()

@@ -161,10 +161,11 @@ class LinearSchedule:
         return f"lin_{self.initial!r} over {self.horizon} samplings"
 
 
-@dataclass(frozen=True)
+@dataclass
 class SB3Schedule:
     """A :class:`LinearSchedule` as Stable-Baselines3 calls a schedule: with the progress remaining,
-    1 - num_timesteps / total_timesteps, where total_timesteps is the run's budget (not the zoo's)."""
+    1 - num_timesteps / total_timesteps, where total_timesteps is the run's budget (not the zoo's; an agent
+    whose budget is set when it learns sets it then)."""
 
     schedule: LinearSchedule
     total_timesteps: int
