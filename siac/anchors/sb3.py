@@ -299,7 +299,8 @@ class SB3Agent:
         self._boundary_at = steps
         session.check_interrupt()
         checkpoint_due = self.ctx.run_dir is not None and steps - clock.last_checkpoint_at >= self.ctx.checkpoint_every
-        if steps >= clock.next_eval_at or steps >= self._next_log_at or checkpoint_due:
+        last = steps >= session.total_steps
+        if steps >= clock.next_eval_at or steps >= self._next_log_at or checkpoint_due or last:
             self._next_log_at = (steps // LOG_EVERY + 1) * LOG_EVERY
             elapsed, done = session.round_rate()
             recent = [info["r"] for info in list(self.model.ep_info_buffer or [])[-10:]]
