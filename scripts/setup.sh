@@ -13,4 +13,9 @@ python -m pip install --quiet --upgrade pip
 if ! python -c "import torch" 2>/dev/null; then
   python -m pip install --quiet "torch==${TORCH_VERSION:-2.13.0}"
 fi
-python -m pip install --quiet -e ".[dev]"
+if [ "${CI:-}" = "true" ]; then
+  # CI installs every extra, so that no test skips for a missing optional package.
+  python -m pip install --quiet -e ".[dev,tensorboard,anchors]"
+else
+  python -m pip install --quiet -e ".[dev]"
+fi

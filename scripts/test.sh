@@ -4,5 +4,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 . .venv/bin/activate
-ruff check siac tests benchmarks
+ruff check siac tests benchmarks scripts
 exec python -m pytest -q "$@"
