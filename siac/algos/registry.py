@@ -72,6 +72,10 @@ def _register_builtin() -> None:
         register_algorithm(AlgorithmEntry(
             agent.algo, label, agent.config_class, module.PRESET_DESCRIPTIONS, module.DEFAULT_PRESET, module.preset,
             agent, baseline_common.learn_together))
+    from siac.anchors import algorithm_entries  # Stable-Baselines3's algorithms (optional packages)
+
+    for entry in algorithm_entries():
+        register_algorithm(entry)
 
 
 _register_builtin()
