@@ -39,11 +39,14 @@ class TrainCommand(Generic[ConfigT]):
     settings: Annotated[RunSettings, tyro.conf.OmitArgPrefixes]
     """How the run is carried out and recorded."""
     algo: str = "siac"
-    """Algorithm: siac, sac, td3, ppo or a2c (`siac train --algo sac --help` lists its hyperparameters)."""
+    """Algorithm: siac, sac, td3, ppo, a2c, or one of Stable-Baselines3's under our protocol (sb3-sac, sb3-td3,
+    sb3-ppo, sb3-a2c, sb3-crossq, sb3-tqc); `siac train --algo sac --help` lists its hyperparameters and
+    `siac --help` every algorithm with its presets."""
     preset: str = DEFAULT_PRESET
-    """Named configuration. siac: l1-l5 (Table II; l5, the full algorithm, is the default) or l5-no-mixed;
-    sac: sac-a, sac-b (default), sb3-defaults; td3: td3-a, td3-b (default), sb3-defaults; ppo: ppo-a, ppo-b
-    (default); a2c: a2c-a, a2c-b (default) — Table IV's variants."""
+    """Named configuration. siac: l1-l5 (Table II; l5, the full algorithm, is the default), l5-no-mixed or
+    authors; sac: sac-a, sac-b (default), sb3-defaults; td3: td3-a, td3-b (default), sb3-defaults; ppo: ppo-a,
+    ppo-b (default); a2c: a2c-a, a2c-b (default) — Table IV's variants; sb3-*: zoo (default), sb3-defaults,
+    and for sb3-sac/sb3-td3 table-iv-a, table-iv-b."""
     total_steps: int = 300_000
     """Environment samplings to train for (random warm-up included, evaluation excluded)."""
     seed: int = 0
