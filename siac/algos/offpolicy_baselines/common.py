@@ -20,9 +20,11 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 import torch
+import tyro
 from torch import nn
 from torch.func import functional_call
 
+from siac.anchors.zoo import LinearSchedule
 from siac.core.buffer import ReplayBuffer
 from siac.core.checkpoint import save_checkpoint
 from siac.core.configs import config_from_dict, config_to_dict
@@ -141,6 +143,9 @@ def _stack(values: list[Any]) -> Any:
         steps = {v.step for v in values}
         if len(steps) != 1:
             raise ValueError(f"seeds with different optimizer step counts {sorted(steps)} cannot share an update")
+        rates = {tuple(v.lrs) for v in values}
+        if len(rates) != 1:  # one step of the group uses the first member's rates for all
+            raise ValueError(f"seeds with different learning rates {sorted(rates)} cannot share an update")
         return AdamState(exp_avg=[torch.stack(t) for t in zip(*(v.exp_avg for v in values), strict=True)],
                          exp_avg_sq=[torch.stack(t) for t in zip(*(v.exp_avg_sq for v in values), strict=True)],
                          step=first.step, betas=first.betas, eps=first.eps, lrs=list(first.lrs))
@@ -213,6 +218,9 @@ class BaselineConfig:
     """Hidden activation (the paper's baselines use ReLU)."""
     lr: float = 2e-4
     """Adam learning rate of the actor, the critics (and SAC's temperature) (Table IV: (a) 1e-4, (b) 2e-4)."""
+    lr_decay_steps: int | None = None
+    """With a value, lr decays linearly to 0 at this many environment samplings and stays 0 after (the zoo's
+    lin_X over its n_timesteps, whatever --total-steps is), set before each round's updates; None: constant."""
     buffer_size: int = 2**17
     """Replay capacity (Table IV: (a) 2^20, (b) 2^17)."""
     batch_size: int = 128
@@ -232,12 +240,16 @@ class BaselineConfig:
     compile_update: bool = False
     """Compile the update's gradient computations with torch.compile (on CUDA as CUDA graphs). Same update
     to float32 rounding; the first updates pay the compilation time."""
+    zoo_source: tyro.conf.Suppress[str | None] = None
+    """Where a zoo preset's values came from: rl_zoo3's version, file and entry (set by the preset)."""
 
     def base_checks(self) -> list[tuple[bool, str]]:
         return [
             (len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
              f"hidden_sizes must be positive widths, got {self.hidden_sizes}"),
             (self.lr > 0.0 and math.isfinite(self.lr), f"lr must be positive, got {self.lr}"),
+            (self.lr_decay_steps is None or self.lr_decay_steps >= 1,
+             f"lr_decay_steps must be >= 1 (or None), got {self.lr_decay_steps}"),
             (self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}"),
             (self.buffer_size >= self.batch_size,
              f"buffer_size ({self.buffer_size}) must hold at least one batch ({self.batch_size})"),
@@ -258,28 +270,68 @@ class BaselineConfig:
         return config_from_dict(cls, values, cls.__name__.removesuffix("Config"))
 
 
-def make_preset(config_class: type, presets: dict[str, dict], name: str, **overrides):
+    def learning_rate_at(self, env_steps: int) -> float:
+        """The learning rate of the updates that follow ``env_steps`` samplings: lr, or with lr_decay_steps
+        lr * max(0, 1 - env_steps / lr_decay_steps) (SB3's progress_remaining times the zoo's initial value)."""
+        if self.lr_decay_steps is None:
+            return self.lr
+        return LinearSchedule(self.lr, self.lr_decay_steps).at(env_steps)
+
+
+def make_preset(config_class: type, presets: dict[str, dict], name: str, algo: str, **overrides):
+    """A named preset's configuration with field overrides (not validated): one of ``presets``, or a zoo
+    preset of ``algo`` (:mod:`.zoo_presets`, read from the installed rl_zoo3 on the first request, on top
+    of the ``sb3-defaults`` preset)."""
+    from .zoo_presets import ZOO_PRESETS, zoo_preset_values
+
+    if name in ZOO_PRESETS[algo]:
+        return config_class(**{**zoo_preset_values(algo, name, presets["sb3-defaults"]), **overrides})
     if name not in presets:
-        raise ConfigError(f"unknown preset {name!r}; choose one of: {', '.join(presets)}")
+        raise ConfigError(f"unknown preset {name!r}; choose one of: {', '.join([*presets, *ZOO_PRESETS[algo]])}")
     return config_class(**{**presets[name], **overrides})
+
+
+def set_learning_rate(optimizers: list[AdamState], lr: float) -> None:
+    """Every parameter of these optimizers steps with ``lr`` from now on."""
+    for optimizer in optimizers:
+        optimizer.lrs = [lr] * len(optimizer.lrs)
 
 
 # -- the rounds' progress columns --------------------------------------------------------------------------
 PROGRESS_FIELDS = [
     "env_steps", "updates", "rounds", "critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q_mean",
-    "actor_update_share", "batch_size", "iterations", "train_episode_return", "steps_per_s", "updates_per_s",
+    "actor_update_share", "learning_rate", "batch_size", "iterations", "train_episode_return", "steps_per_s",
+    "updates_per_s",
     "wall_time_s",
 ]
 
 
 class BaselineRounds(RoundHooks):
-    """Constant K and N; the progress row from the learner's averaged metrics."""
+    """Constant K and N; the learning rate of each round's updates; the progress row from the learner's
+    averaged metrics.
 
-    def __init__(self, learner):
-        self.learner = learner
+    The learning rate follows :meth:`BaselineConfig.learning_rate_at` of the environment samplings at the end
+    of the round's exploration, as Stable-Baselines3 sets it once per ``train()`` call from its
+    num_timesteps at that moment, for every optimizer (actor, critics and SAC's temperature). It is a
+    function of env_steps, so a resumed run continues the schedule (a checkpoint inside an update phase
+    holds the rate the phase began with).
+    """
+
+    def __init__(self, learner, config: BaselineConfig):
+        self.learner, self.config = learner, config
+
+    def end_exploration(self, run: OffPolicyRun) -> tuple[int, int]:
+        if self.config.lr_decay_steps is not None:
+            set_learning_rate(self.learner.optimizers(), self.config.learning_rate_at(run.state.env_steps))
+        return super().end_exploration(run)
+
+    def learning_rate(self) -> float:
+        """The rate of the latest updates (every optimizer has the same)."""
+        return self.learner.optimizers()[0].lrs[0]
 
     def round_row(self, run: OffPolicyRun, means: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any]]:
-        return self.learner.round_columns(means)
+        row, shown = self.learner.round_columns(means)
+        return {**row, "learning_rate": self.learning_rate()}, shown
 
 
 class ActorCriticGroup:
@@ -347,7 +399,7 @@ class BaselineAgent:
             update_generator=torch.Generator(device=self.device).manual_seed(update_seed),
             warmup_rng=np.random.default_rng(warmup_seed),
             act_dim=self.act_dim,
-            hooks=BaselineRounds(self.learner),
+            hooks=BaselineRounds(self.learner, cfg),
         )
 
     def build_learner(self):

@@ -47,6 +47,7 @@ from .common import (
     make_preset,
     polyak_,
 )
+from .zoo_presets import ZOO_PRESETS
 
 
 @dataclass
@@ -95,11 +96,13 @@ PRESET_DESCRIPTIONS = {
     "sac-b": "Table IV (b): 256+256, replay 2^17, batch 128, lr 2e-4, T = K = 1024 (default)",
     "sb3-defaults": "Stable-Baselines3's SAC defaults: 256+256, 1e6, batch 256, lr 3e-4, T = K = 1, -dim(a)",
 }
+PRESET_DESCRIPTIONS.update({name: spec.describe("sac") for name, spec in ZOO_PRESETS["sac"].items()})
 
 
 def preset(name: str, **overrides) -> SACConfig:
-    """The configuration of a named preset with field overrides (not validated)."""
-    return make_preset(SACConfig, PRESETS, name, **overrides)
+    """The configuration of a named preset with field overrides (not validated). The zoo presets read the
+    installed rl_zoo3 (the ``anchors`` extra) when asked for; the others need nothing of it."""
+    return make_preset(SACConfig, PRESETS, name, "sac", **overrides)
 
 
 # -- the loss terms, Haarnoja et al. 2018 -------------------------------------------------------------------
@@ -315,6 +318,10 @@ class SACLearner:
     def group_actor(self) -> StackedActor:
         return StackedActor(lambda p, o, n: explore_with(self.actor, p, o, n), lambda learner: learner.state.actor,
                             compile=self.compile)
+
+    def optimizers(self) -> list[AdamState]:
+        """The optimizers the learning rate governs (SAC's actor optimizer also steps log alpha)."""
+        return [self.state.actor_optimizer, self.state.critic_optimizer]
 
     def state_dict(self) -> dict:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),

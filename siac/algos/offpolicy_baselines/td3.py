@@ -45,6 +45,7 @@ from .common import (
     make_preset,
     polyak_,
 )
+from .zoo_presets import ZOO_PRESETS
 
 
 @dataclass
@@ -87,11 +88,13 @@ PRESET_DESCRIPTIONS = {
     "td3-b": "Table IV (b): 256+256, replay 2^17, batch 128, lr 2e-4, T = K = 1024 (default)",
     "sb3-defaults": "Stable-Baselines3's TD3 defaults: 400+300, 1e6, batch 256, lr 1e-3, T = K = 1, noise 0.1",
 }
+PRESET_DESCRIPTIONS.update({name: spec.describe("td3") for name, spec in ZOO_PRESETS["td3"].items()})
 
 
 def preset(name: str, **overrides) -> TD3Config:
-    """The configuration of a named preset with field overrides (not validated)."""
-    return make_preset(TD3Config, PRESETS, name, **overrides)
+    """The configuration of a named preset with field overrides (not validated). The zoo presets read the
+    installed rl_zoo3 (the ``anchors`` extra) when asked for; the others need nothing of it."""
+    return make_preset(TD3Config, PRESETS, name, "td3", **overrides)
 
 
 # -- the loss terms, Fujimoto et al. 2018 ---------------------------------------------------------------------
@@ -282,6 +285,10 @@ class TD3Learner:
         sigma = self.exploration_noise
         return StackedActor(lambda p, o, n: explore_with(self.actor, p, o, n, sigma),
                             lambda learner: learner.state.actor, compile=self.compile)
+
+    def optimizers(self) -> list[AdamState]:
+        """The optimizers the learning rate governs (SAC's actor optimizer also steps log alpha)."""
+        return [self.state.actor_optimizer, self.state.critic_optimizer]
 
     def state_dict(self) -> dict:
         return {"actor": self.actor.state_dict(), "actor_target": self.actor_target.state_dict(),
