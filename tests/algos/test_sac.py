@@ -13,6 +13,7 @@ from siac.algos.offpolicy_baselines import sac as sac_module
 from siac.algos.offpolicy_baselines.common import learn_together
 from siac.algos.offpolicy_baselines.sac import SAC, SACConfig, SACLearner, preset
 from siac.core.distributions import tanh_gaussian_sample
+from tests.anchors.conftest import need_zoo
 
 from .sb3_reference import (
     ACT_DIM,
@@ -32,18 +33,19 @@ ACTOR_NAMES = {"latent": "latent_pi", "mean": "mu"}
 CRITIC_NAMES = {"q1": "qf0", "q2": "qf1"}
 
 
-def paired(initial_alpha=0.3, epsilon=0.0):
+def paired(initial_alpha=0.3, epsilon=0.0, cfg=None, learning_rate=3e-4):
     """Our learner and an SB3 SAC with the same parameters (ours copied into it; our target critics perturbed
-    first so that the target path is checked). SB3's squash epsilon is set to ``epsilon``."""
+    first so that the target path is checked). SB3's squash epsilon is set to ``epsilon``. ``cfg`` replaces
+    our configuration (its lr, tau, gamma and entropy settings must be the ones SB3 is given)."""
     sb3 = pytest.importorskip("stable_baselines3")
-    cfg = SACConfig(hidden_sizes=HIDDEN, lr=3e-4, tau=0.005, gamma=0.99, target_entropy="neg-dim",
-                    initial_alpha=initial_alpha)
+    cfg = cfg or SACConfig(hidden_sizes=HIDDEN, lr=3e-4, tau=0.005, gamma=0.99, target_entropy="neg-dim",
+                           initial_alpha=initial_alpha)
     torch.manual_seed(0)
     ours = SACLearner(OBS_DIM, ACT_DIM, cfg, torch.device("cpu"))
     with torch.no_grad():
         for p in ours.state.critic_target.values():
             p.add_(0.01 * torch.randn_like(p))
-    model = sb3.SAC("MlpPolicy", BoxEnv(), learning_rate=3e-4, batch_size=64, tau=0.005, gamma=0.99,
+    model = sb3.SAC("MlpPolicy", BoxEnv(), learning_rate=learning_rate, batch_size=64, tau=cfg.tau, gamma=cfg.gamma,
                     ent_coef=f"auto_{initial_alpha}", target_entropy="auto", learning_starts=0, device="cpu",
                     policy_kwargs=dict(net_arch=list(HIDDEN)), seed=0)
     silent_logger(model)
@@ -115,6 +117,48 @@ def test_one_update_equals_stable_baselines3s(monkeypatch):
     assert ours.state.critic_optimizer.step == 3
 
 
+def test_one_update_at_the_zoo_presets_scheduled_rate_equals_stable_baselines3s(monkeypatch):
+    """The zoo-lunarlander preset's lin_7.3e-4 over the zoo's 500,000 samplings, in a run of 150,000: ours set
+    by the round hook from env_steps, SB3's by its own _update_learning_rate (in train()) from
+    _current_progress_remaining = 1 - num_timesteps / total_timesteps, with the schedule the SB3 adapter
+    passes; the same rate in all three optimizers and the same parameters after each update."""
+    need_zoo()
+    from types import SimpleNamespace
+
+    from siac.algos.offpolicy_baselines.common import BaselineRounds
+    from siac.anchors.zoo import sb3_schedule, zoo_hyperparameters
+
+    entry = zoo_hyperparameters("sac", "LunarLanderContinuous-v3")
+    zoo = preset("zoo-lunarlander", hidden_sizes=HIDDEN, initial_alpha=0.3)
+    assert (zoo.lr, zoo.lr_decay_steps) == (7.3e-4, 500_000)
+    total = 150_000
+    ours, model = paired(cfg=zoo, learning_rate=sb3_schedule(entry["learning_rate"], entry["n_timesteps"], total))
+    hooks = BaselineRounds(ours, zoo)
+    optimizers = [model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer]
+    generator = torch.Generator().manual_seed(5)
+    for step, env_steps in enumerate((10_001, 10_002, 120_000)):
+        run = SimpleNamespace(state=SimpleNamespace(env_steps=env_steps), settings=SimpleNamespace(iterations=1,
+                                                                                                   batch_size=64))
+        hooks.end_exploration(run)
+        model.num_timesteps = env_steps
+        model._current_progress_remaining = 1.0 - env_steps / total
+        batch, noise = make_batch(step), ours.update_noise(64, generator)
+        feed_batch(model, batch)
+        sb3_noise(monkeypatch, noise)
+        model.train(gradient_steps=1, batch_size=64)  # calls model._update_learning_rate(optimizers) first
+        ours.update(batch, noise)
+        expected = 7.3e-4 * (1 - env_steps / 500_000)
+        assert model.logger.name_to_value["train/learning_rate"] == pytest.approx(expected, rel=1e-12)
+        for optimizer in optimizers:
+            assert [g["lr"] for g in optimizer.param_groups] == [pytest.approx(expected, rel=1e-12)]
+        assert [lr for opt in ours.optimizers() for lr in opt.lrs] == pytest.approx(
+            [model.actor.optimizer.param_groups[0]["lr"]] * sum(len(opt.lrs) for opt in ours.optimizers()), rel=1e-12)
+        assert_same_params(model.actor, ours.state.actor, ACTOR_NAMES)
+        assert_same_params(model.critic, ours.state.critic, CRITIC_NAMES)
+        assert_same_params(model.critic_target, ours.state.critic_target, CRITIC_NAMES)
+        torch.testing.assert_close(ours.state.log_alpha.reshape(1), model.log_ent_coef.detach(), rtol=1e-5, atol=1e-7)
+
+
 def test_deliberate_difference_the_squash_correction(monkeypatch):
     """SB3 uses log(1 - tanh(u)^2 + 1e-6); we use the exact, stable 2 (log 2 - u - softplus(-2u)). With its
     default epsilon the log-probabilities differ by sum_i log(1 + 1e-6 / (1 - a_i^2)) and nothing else."""
@@ -130,6 +174,10 @@ def test_deliberate_difference_the_squash_correction(monkeypatch):
     explained = torch.log1p(1e-6 / (1 - a.square())).sum(-1)
     far = (a.abs() < 0.99).all(-1)  # near |a| = 1 float32's 1 - a^2 itself is inexact
     torch.testing.assert_close((ours.double() - theirs.double())[far], explained[far], rtol=0.0, atol=2e-5)
+
+
+def a_rates_equal(a, b) -> bool:
+    return [opt.lrs for opt in a.learner.optimizers()] == [opt.lrs for opt in b.learner.optimizers()]
 
 
 # -- behaviour -----------------------------------------------------------------------------------------------
@@ -185,14 +233,19 @@ def test_save_load_gives_identical_predict(tmp_path):
     np.testing.assert_array_equal(agent.predict(obs, deterministic=False), loaded.predict(obs, deterministic=False))
 
 
-def test_resume_from_the_run_directory_is_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("lr_decay_steps", [None, 300])
+def test_resume_from_the_run_directory_is_bit_for_bit(tmp_path, lr_decay_steps):
     # Cut at 200 samplings: a round boundary (64 + 4 x 34) and a Pendulum episode boundary, so the resumed
-    # run starts the same fresh episode the uninterrupted one does.
-    full = make(1, tmp_path / "full", round_steps=34)
+    # run starts the same fresh episode the uninterrupted one does. With a schedule, the resumed run goes on
+    # decaying it from env_steps (and past its horizon of 300, to 0).
+    full = make(1, tmp_path / "full", round_steps=34, lr_decay_steps=lr_decay_steps)
     full.learn(336)
-    make(1, tmp_path / "part", round_steps=34).learn(200)
-    resumed = make(1, tmp_path / "part", round_steps=34)
+    make(1, tmp_path / "part", round_steps=34, lr_decay_steps=lr_decay_steps).learn(200)
+    resumed = make(1, tmp_path / "part", round_steps=34, lr_decay_steps=lr_decay_steps)
     resumed.learn(336)
+    rates = {lr for opt in resumed.learner.optimizers() for lr in opt.lrs}
+    assert rates == ({0.0} if lr_decay_steps else {resumed.config.lr})
+    assert a_rates_equal(full, resumed)
     a, b = full.learner.state_dict(), resumed.learner.state_dict()
     for part in ("actor", "critic", "critic_target"):
         for name, value in a[part].items():
