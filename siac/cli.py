@@ -44,9 +44,10 @@ class TrainCommand(Generic[ConfigT]):
     `siac --help` every algorithm with its presets."""
     preset: str = DEFAULT_PRESET
     """Named configuration. siac: l1-l5 (Table II; l5, the full algorithm, is the default), l5-no-mixed or
-    authors; sac: sac-a, sac-b (default), sb3-defaults; td3: td3-a, td3-b (default), sb3-defaults; ppo: ppo-a,
-    ppo-b (default); a2c: a2c-a, a2c-b (default) — Table IV's variants; sb3-*: zoo (default), sb3-defaults,
-    and for sb3-sac/sb3-td3 table-iv-a, table-iv-b."""
+    authors; sac: sac-a, sac-b (default), sb3-defaults, zoo-lunarlander, zoo-bipedalwalker-gaussian; td3: td3-a,
+    td3-b (default), sb3-defaults, zoo-lunarlander, zoo-bipedalwalker; ppo: ppo-a, ppo-b (default); a2c: a2c-a,
+    a2c-b (default) — Table IV's variants; sb3-*: zoo (default), sb3-defaults, and for sb3-sac/sb3-td3
+    table-iv-a, table-iv-b. The zoo-* presets read the installed rl_zoo3 (the anchors extra)."""
     total_steps: int = 300_000
     """Environment samplings to train for (random warm-up included, evaluation excluded)."""
     seed: int = 0
@@ -225,7 +226,7 @@ def _usage() -> str:
              "algorithms and presets (--algo, --preset):"]
     for entry in ALGORITHMS.values():
         lines.append(f"  {entry.name}: {entry.description} (default preset {entry.default_preset})")
-        lines += [f"    {k:<14}{v}" for k, v in entry.presets.items()]
+        lines += [f"    {k:<13} {v}" for k, v in entry.presets.items()]
     return "\n".join(lines)
 
 
