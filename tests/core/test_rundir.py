@@ -286,7 +286,13 @@ def test_there_are_committed_run_directories():
 @pytest.mark.parametrize("path", COMMITTED, ids=lambda p: str(p.relative_to(REPO / "benchmarks" / "results")))
 def test_every_committed_run_directory_loads_through_the_reader(path):
     record = RunDirectory(path).load()
-    assert record.format_version == 1 and record.status is RunStatus.FINISHED
+    assert record.format_version == 1
+    if not (path / "summary.json").is_file():
+        # A run committed while it trains (resumed later): it reads as in progress, from its logs alone.
+        assert record.status is RunStatus.IN_PROGRESS and len(record.evaluations) > 0 and record.progress
+        assert record.evaluations.env_steps[-1] < record.config["total_steps"]
+        return
+    assert record.status is RunStatus.FINISHED
     summary = json.loads((path / "summary.json").read_text())
     assert record.results == summary
     ev = record.evaluations
