@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Is either SAC broken? Our SAC (preset zoo-lunarlander) against Stable-Baselines3's SAC through the anchor
+# adapter (preset zoo), both with rl-baselines3-zoo's LunarLanderContinuous settings (their learning rate
+# decays over the zoo's 500,000 samplings in both arms), development seeds 100-103, 150,000 samplings,
+# 100-episode evaluations every 10,000, the same evaluator. Our four seeds train together in one process;
+# SB3's one after another. The criterion is fixed in docs/results.md ("Our SAC against Stable-Baselines3's").
+# Unfinished runs resume from their checkpoints; finished ones are only read. Needs the anchors extra.
+#
+#   bash benchmarks/sac_check.sh           (many core-hours on a 2-core machine: run it in the background)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+. "${VENV:-.venv}/bin/activate"
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
+runs=${RUNS:-runs/sac-check}
+steps=${TOTAL_STEPS:-150000}
+mkdir -p "$runs"
+common=(--env LunarLanderContinuous-v3 --total-steps "$steps" --threads 1 --no-progress)
+
+ours() {
+  OMP_NUM_THREADS=1 siac train --algo sac --preset zoo-lunarlander --seeds 100-103 "${common[@]}" \
+    --out "$runs/ours" >> "$runs/ours.log" 2>&1
+}
+sb3() {
+  for seed in 100 101 102 103; do
+    OMP_NUM_THREADS=1 siac train --algo sb3-sac --preset zoo --seed "$seed" "${common[@]}" \
+      --out "$runs/sb3/seed$seed" >> "$runs/sb3.log" 2>&1
+  done
+}
+ours &
+sb3 &
+wait
+python -m siac.bench.compare --arm "our SAC (zoo)" "$runs"/ours/seed{100,101,102,103} \
+  --arm "SB3 SAC (zoo)" "$runs"/sb3/seed{100,101,102,103} --png "$runs/sac-check.png" \
+  --per-seed-png "$runs/sac-check-per-seed.png" --markdown "$runs/sac-check.md"
