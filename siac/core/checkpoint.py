@@ -11,6 +11,7 @@ names the version of any file it cannot read (a newer one, or one too old).
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from collections.abc import Callable
@@ -19,7 +20,7 @@ from typing import Any
 
 import torch
 
-from .errors import CheckpointError
+from .errors import CheckpointError, NonFiniteStateError
 
 FORMAT = "siac-checkpoint"
 FORMAT_VERSION = 2
@@ -61,9 +62,34 @@ UPGRADES: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {1: _siac_loop
 """``UPGRADES[v]`` turns a version-``v`` document into a version ``v + 1`` one."""
 
 
+def non_finite_entries(tree: Any, prefix: str = "") -> list[str]:
+    """The keys (dotted paths) of the floating-point tensors and numbers in ``tree`` that hold NaN or
+    infinity."""
+    if isinstance(tree, torch.Tensor):
+        return [prefix] if tree.is_floating_point() and not bool(torch.isfinite(tree).all()) else []
+    if isinstance(tree, float):
+        return [] if math.isfinite(tree) else [prefix]
+    if isinstance(tree, dict):
+        return [k for key, value in tree.items() for k in non_finite_entries(value, f"{prefix}.{key}" if prefix
+                                                                               else str(key))]
+    if isinstance(tree, (list, tuple)):
+        return [k for i, value in enumerate(tree) for k in non_finite_entries(value, f"{prefix}[{i}]")]
+    return []
+
+
 def save_checkpoint(payload: dict[str, Any], path: str | Path) -> Path:
-    """Atomically write ``payload`` (tensors, numbers, strings, dicts) to ``path``."""
+    """Atomically write ``payload`` (tensors, numbers, strings, dicts) to ``path``.
+
+    Raises:
+        NonFiniteStateError: The learner's state (``payload["learner"]``: parameters, optimizer moments)
+            holds NaN or infinity; nothing is written, so the previous checkpoint stays.
+    """
     path = Path(path)
+    bad = non_finite_entries(payload.get("learner", {}))
+    if bad:
+        shown = ", ".join(bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
+        raise NonFiniteStateError(f"the learner's state holds NaN or infinity ({shown}); not writing {path}, "
+                                  f"the previous checkpoint there is kept")
     path.parent.mkdir(parents=True, exist_ok=True)
     document = {"format": FORMAT, "format_version": FORMAT_VERSION, **payload}
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

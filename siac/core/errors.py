@@ -39,3 +39,14 @@ class SchemaError(ValueError):
 
 class NonFiniteLossError(RuntimeError):
     """A loss became NaN or infinite; training stops and keeps the last good checkpoint."""
+
+
+class EnvironmentFaultError(UserError):
+    """The environment misbehaved while training ran: a NaN or infinite observation or reward, an observation
+    of the wrong shape, or an exception inside ``reset`` or ``step``. The message names the episode and step;
+    the last good checkpoint is kept."""
+
+
+class NonFiniteStateError(NonFiniteLossError):
+    """A value about to be stored (a transition entering the buffer, parameters entering a checkpoint) is NaN
+    or infinite; nothing non-finite is saved."""

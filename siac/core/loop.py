@@ -5,6 +5,7 @@ Nothing here computes a loss or knows an algorithm: a runner turns actions into 
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -12,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from .envs import env_spaces
+from .errors import EnvironmentFaultError
 from .spaces import ObservationSpec
 
 
@@ -63,14 +65,41 @@ class EnvRunner:
         self.episode_return = 0.0
         self.recent_returns: deque[float] = deque(maxlen=history)
         self.completed_episodes = 0
+        self.episode_step = 0  # steps taken in the current episode (not saved: a resumed run starts a new one)
+        self._float_obs = np.issubdtype(self.obs_dtype, np.floating)
+
+    def _where(self) -> str:
+        return f"step {self.episode_step} of episode {self.episodes_started} (reset seed {self.episode_reset_seed})"
+
+    def _checked_obs(self, obs: object, what: str) -> np.ndarray:
+        """``obs`` in the runner's dtype, or :class:`EnvironmentFaultError` if its shape is not the
+        observation space's or (float observations) it holds NaN or infinity."""
+        try:
+            array = np.asarray(obs, dtype=self.obs_dtype)
+        except (TypeError, ValueError) as exc:
+            raise EnvironmentFaultError(f"the environment returned an unreadable {what} at {self._where()}: "
+                                        f"{exc}") from exc
+        if array.shape != self.obs_spec.shape:
+            raise EnvironmentFaultError(f"the environment returned a {what} of shape {array.shape} at "
+                                        f"{self._where()}; its observation space has shape {self.obs_spec.shape}")
+        if self._float_obs and not np.isfinite(array).all():
+            raise EnvironmentFaultError(f"the environment returned a non-finite {what} at {self._where()}: "
+                                        f"{array.tolist() if array.size <= 8 else 'NaN or inf among its values'}")
+        return array
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Start a new episode (also used to cut the running one, e.g. on resume or at a round start),
         from the given reset seed or the next of this runner's own."""
         self.episode_reset_seed = episode_seed(self.seed, self.episodes_started) if seed is None else int(seed)
-        obs, _ = self.env.reset(seed=self.episode_reset_seed)
+        self.episode_step = 0
+        try:
+            obs, _ = self.env.reset(seed=self.episode_reset_seed)
+        except Exception as exc:  # the environment's own code failed
+            raise EnvironmentFaultError(f"the environment's reset raised {type(exc).__name__}: {exc} (episode "
+                                        f"{self.episodes_started + 1}, reset seed {self.episode_reset_seed})"
+                                        ) from exc
         self.episodes_started += 1
-        self.obs = np.asarray(obs, dtype=self.obs_dtype)
+        self.obs = self._checked_obs(obs, "first observation")
         self.episode_return = 0.0
         return self.obs
 
@@ -80,9 +109,22 @@ class EnvRunner:
     def step(self, action: np.ndarray) -> Transition:
         """Apply a policy-range action; the next call starts a new episode if this one ended."""
         obs = self.current_obs()
-        next_obs, reward, terminated, truncated, _ = self.env.step(self.scaler.to_env(action))
-        next_obs = np.asarray(next_obs, dtype=self.obs_dtype)
-        self.episode_return += float(reward)
+        self.episode_step += 1
+        try:
+            next_obs, reward, terminated, truncated, _ = self.env.step(self.scaler.to_env(action))
+        except Exception as exc:  # the environment's own code failed
+            raise EnvironmentFaultError(f"the environment's step raised {type(exc).__name__}: {exc} (at "
+                                        f"{self._where()})") from exc
+        next_obs = self._checked_obs(next_obs, "observation")
+        try:
+            reward = float(reward)
+        except (TypeError, ValueError) as exc:
+            raise EnvironmentFaultError(f"the environment returned a reward that is not a number ({reward!r}) "
+                                        f"at {self._where()}") from exc
+        if not math.isfinite(reward):
+            raise EnvironmentFaultError(f"the environment returned a non-finite reward ({reward}) at "
+                                        f"{self._where()}")
+        self.episode_return += reward
         transition = Transition(obs, np.asarray(action, dtype=np.float32), float(reward), next_obs,
                                 bool(terminated), bool(truncated))
         if terminated or truncated:

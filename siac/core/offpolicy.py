@@ -34,7 +34,7 @@ import torch
 
 from .buffer import ReplayBuffer
 from .checkpoint import decode_numpy_rng_state, encode_numpy_rng_state
-from .errors import NonFiniteLossError
+from .errors import NonFiniteLossError, NonFiniteStateError
 from .loop import EnvRunner, Transition
 from .types import Batch
 
@@ -211,8 +211,17 @@ class OffPolicyRun:
 
     # -- Part I: acting ------------------------------------------------------------------------------
     def store(self, transition: Transition) -> None:
-        """Add a transition to the replay buffer (rewards scaled) and count its sampling."""
-        self.buffer.add(transition.obs, transition.action, transition.reward * self.settings.reward_scale,
+        """Add a transition to the replay buffer (rewards scaled) and count its sampling. Nothing non-finite
+        enters the buffer: the runner checked the observations and the reward, this checks the action and the
+        scaled reward."""
+        reward = transition.reward * self.settings.reward_scale
+        if not (math.isfinite(reward) and np.isfinite(transition.action).all()):
+            raise NonFiniteStateError(
+                f"a non-finite {'reward' if not math.isfinite(reward) else 'action'} would enter the replay buffer "
+                f"at env step {self.state.env_steps + 1} (episode {self.runner.episodes_started}, step "
+                f"{self.runner.episode_step} of it): action {transition.action.tolist()}, reward {reward}. "
+                f"The last good checkpoint is kept.")
+        self.buffer.add(transition.obs, transition.action, reward,
                         transition.next_obs, transition.terminated)
         self.state.env_steps += 1
         self.session.advance(1)
@@ -255,7 +264,10 @@ class OffPolicyRun:
         """One exploration step with ``action`` (from this seed's acting stream), then the hook's."""
         state = self.state
         if not np.all(np.isfinite(action)):
-            raise NonFiniteLossError(f"the policy produced a non-finite action at env step {state.env_steps}")
+            raise NonFiniteLossError(
+                f"the policy produced a non-finite action at env step {state.env_steps + 1} (episode "
+                f"{self.runner.episodes_started}, round {state.rounds + 1}): {np.asarray(action).tolist()}. The last "
+                f"good checkpoint is kept.")
         transition = self.runner.step(action)
         state.round_reward_sum += transition.reward
         state.round_step += 1

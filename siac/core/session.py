@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from .checkpoint import load_checkpoint
+from .errors import NonFiniteStateError
 from .evaluation import EvalResult
 from .interrupt import GracefulInterrupt, Interrupted
 from .progress import ProgressBar, TensorBoardLog
@@ -34,8 +35,12 @@ from .rundir import sample_complexity
 class TrainingInterrupted(KeyboardInterrupt):
     """Raised by ``learn`` after Ctrl-C, once the checkpoint is written."""
 
-    def __init__(self, checkpoint: Path | None):
-        super().__init__(f"interrupted; checkpoint saved to {checkpoint}" if checkpoint else "interrupted")
+    def __init__(self, checkpoint: Path | None, reason: str | None = None):
+        if reason is not None:
+            message = f"interrupted; {reason}"
+        else:
+            message = f"interrupted; checkpoint saved to {checkpoint}" if checkpoint else "interrupted"
+        super().__init__(message)
         self.checkpoint = checkpoint
 
 
@@ -137,7 +142,16 @@ class TrainingSession:
                 return False
             if issubclass(exc_type, (Interrupted, TrainingInterrupted)):
                 # Also when another session of the same process (a group of seeds) saw the Ctrl-C.
-                path = self.checkpoint()
+                try:
+                    path = self.checkpoint()
+                except NonFiniteStateError as bad:
+                    # A NaN appeared since the last check: keep the last good checkpoint, not this state.
+                    kept = self.agent.ctx.run_dir.checkpoint_path
+                    kept = kept if kept.is_file() else None
+                    reason = (f"the learner's state had become non-finite, so no checkpoint was written ({bad}); "
+                              + (f"the last good checkpoint {kept} is kept" if kept else "there is no checkpoint"))
+                    self.write(f"warning: {reason}")
+                    raise TrainingInterrupted(kept, reason) from None
                 self.finish()
                 raise TrainingInterrupted(path) from None
             return False

@@ -3,8 +3,11 @@ environment, stored with what the policy believed (the sample's log-probability 
 
 from __future__ import annotations
 
+import math
+
 import torch
 
+from siac.core.errors import NonFiniteStateError
 from siac.core.loop import EnvRunner, Transition
 from siac.core.rollout import Rollout
 
@@ -22,6 +25,11 @@ def rollout_step(policy: GaussianPolicy, value_fn: ValueFunction, runner: EnvRun
         log_prob = float(policy.log_prob(mean, log_std, sample))
         value = float(value_fn(obs_t))
     sample = sample[0]
+    if not (torch.isfinite(sample).all() and math.isfinite(log_prob) and math.isfinite(value)):
+        raise NonFiniteStateError(
+            f"the policy became non-finite: a NaN or infinite action sample, log-probability or value would enter "
+            f"the rollout at step {runner.episode_step + 1} of episode {runner.episodes_started} (sample "
+            f"{sample.tolist()}, log-probability {log_prob}, value {value}). The last good checkpoint is kept.")
     transition = runner.step(policy.to_action(sample).cpu().numpy())
     if not rollout.full:
         rollout.add(obs, sample, log_prob, value, transition.reward, transition.next_obs, transition.terminated,

@@ -1,0 +1,181 @@
+"""Faults and bad input: nothing non-finite is saved, a misbehaving environment is named with its episode and
+step, a file never makes the loader import code."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from siac import SIAC, SIACConfig
+from siac.core.checkpoint import load_checkpoint, non_finite_entries
+from siac.core.envs import TaskSpec
+from siac.core.errors import EnvironmentFaultError, NonFiniteLossError, NonFiniteStateError
+from siac.core.session import TrainingInterrupted
+
+TINY = dict(mixed_exploration=False, width=16, warmup_steps=64, round_steps=50, iterations=10, batch_size=16,
+            buffer_size=1024)
+FAULTY_ID = "ReliabilityFaulty-v0"
+
+
+class FaultyEnv(gymnasium.Env):
+    """A 3-feature environment that misbehaves (``fault``) at step ``at`` of its ``episode``-th episode."""
+
+    def __init__(self, fault: str = "none", at: int = 5, episode: int = 1, render_mode=None):
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.fault, self.at, self.episode = fault, at, episode
+        self.episodes, self.t = 0, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episodes, self.t = self.episodes + 1, 0
+        return np.zeros(3, dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs, reward = np.full(3, 0.1 * self.t, dtype=np.float32), -float(np.square(action).sum())
+        if self.episodes == self.episode and self.t == self.at:
+            if self.fault == "nan-obs":
+                obs[1] = np.nan
+            elif self.fault == "inf-reward":
+                reward = float("inf")
+            elif self.fault == "shape":
+                obs = np.zeros(4, dtype=np.float32)
+            elif self.fault == "raise":
+                raise RuntimeError("simulator exploded")
+        return obs, reward, False, self.t >= 20, {}
+
+
+if FAULTY_ID not in gymnasium.registry:
+    gymnasium.register(FAULTY_ID, entry_point=FaultyEnv)
+
+
+def faulty_task(fault: str, **kwargs) -> TaskSpec:
+    return TaskSpec(name=FAULTY_ID, gym_id=FAULTY_ID, make_kwargs={"fault": fault, **kwargs})
+
+
+def tiny_agent(env="Pendulum-v1", run_dir=None, **overrides) -> SIAC:
+    return SIAC(env, SIACConfig(**{**TINY, **overrides}), seed=0, eval_every=100, eval_episodes=1,
+                run_dir=run_dir, checkpoint_every=50, progress=False)
+
+
+# -- misbehaving environments --------------------------------------------------------------------------
+@pytest.mark.parametrize(("fault", "match"), [
+    ("nan-obs", "non-finite observation at step 5 of episode 3"),
+    ("inf-reward", r"non-finite reward \(inf\) at step 5 of episode 3"),
+    ("shape", r"observation of shape \(4,\) at step 5 of episode 3.*shape \(3,\)"),
+    ("raise", "step raised RuntimeError: simulator exploded .*step 5 of episode 3"),
+])
+def test_a_misbehaving_environment_stops_training_naming_episode_and_step(tmp_path, fault, match):
+    """Episode 3 falls in the warm-up (20 steps an episode); the checkpoint taken at 50 samplings stays."""
+    agent = tiny_agent(faulty_task(fault, episode=3), run_dir=tmp_path / "run", warmup_steps=40)
+    try:
+        with pytest.raises(EnvironmentFaultError, match=match):
+            agent.learn(200)
+    finally:
+        agent.close()
+    assert not agent.ctx.run_dir.checkpoint_path.exists()  # the fault came before the first checkpoint
+
+
+def test_a_fault_after_a_checkpoint_keeps_that_checkpoint_loadable(tmp_path):
+    agent = tiny_agent(faulty_task("nan-obs", episode=8), run_dir=tmp_path / "run")
+    try:
+        with pytest.raises(EnvironmentFaultError, match="episode 8"):
+            agent.learn(300)
+        path = agent.ctx.run_dir.checkpoint_path
+    finally:
+        agent.close()
+    saved = load_checkpoint(path)
+    assert 50 <= saved["loop"]["env_steps"] < 8 * 20
+    assert non_finite_entries(saved["learner"]) == []
+    assert non_finite_entries(saved["buffer"]) == []
+
+
+# -- a policy that goes non-finite ---------------------------------------------------------------------
+def poison_after(agent: SIAC, updates: int, interrupt: bool) -> None:
+    """From the ``updates``-th update on, the network's parameters are NaN (as a diverged update leaves
+    them); with ``interrupt``, Ctrl-C is pressed right after that update."""
+    learner, calls = agent.run.learner, [0]
+    original = learner.update
+
+    def update(*args):
+        terms = original(*args)
+        calls[0] += 1
+        if calls[0] == updates:
+            with torch.no_grad():
+                for p in agent.net.parameters():
+                    p.fill_(float("nan"))
+            if interrupt:
+                agent.run.session._interrupt._flag.set()
+        return terms
+
+    learner.update = update
+
+
+def test_ctrl_c_after_a_nan_mid_round_keeps_the_last_good_checkpoint(tmp_path):
+    agent = tiny_agent(run_dir=tmp_path / "run")
+    try:
+        agent.learn(164)  # checkpoints at 164 samplings (the end of a session)
+        good = load_checkpoint(agent.ctx.run_dir.checkpoint_path)
+        poison_after(agent, 3, interrupt=True)  # the 3rd update of the next round
+        with pytest.raises(TrainingInterrupted, match="non-finite") as info:
+            agent.learn(400)
+    finally:
+        agent.close()
+    assert info.value.checkpoint == agent.ctx.run_dir.checkpoint_path
+    kept = load_checkpoint(info.value.checkpoint)
+    assert kept["loop"]["env_steps"] == good["loop"]["env_steps"] == 164
+    assert non_finite_entries(kept["learner"]) == []
+    resumed = SIAC.load(info.value.checkpoint, progress=False)  # the run can go on from it
+    resumed.close()
+
+
+def test_a_policy_gone_non_finite_stops_the_run_without_saving_it(tmp_path):
+    agent = tiny_agent(run_dir=tmp_path / "run")
+    try:
+        agent.learn(164)
+        poison_after(agent, 3, interrupt=False)
+        with pytest.raises(NonFiniteLossError, match="env step"):
+            agent.learn(400)
+    finally:
+        agent.close()
+    kept = load_checkpoint(agent.ctx.run_dir.checkpoint_path)
+    assert kept["loop"]["env_steps"] == 164 and non_finite_entries(kept["learner"]) == []
+
+
+def test_a_non_finite_action_or_reward_never_enters_the_buffer():
+    agent = tiny_agent()
+    try:
+        agent.learn(64)
+        run = agent.run
+        transition = run.runner.step(np.zeros(1, dtype=np.float32))
+        size, steps = len(run.buffer), run.state.env_steps
+        with pytest.raises(NonFiniteStateError, match="non-finite action would enter the replay buffer at env step 65"):
+            run.store(dataclasses.replace(transition, action=np.array([np.nan], dtype=np.float32)))
+        with pytest.raises(NonFiniteStateError, match="non-finite reward"):
+            run.store(dataclasses.replace(transition, reward=float("nan")))
+        assert (len(run.buffer), run.state.env_steps) == (size, steps)
+    finally:
+        agent.close()
+
+
+def test_ppo_stops_when_its_policy_goes_non_finite():
+    from siac.algos.ppo.agent import PPO
+    from siac.algos.ppo.config import PPOConfig
+
+    agent = PPO("Pendulum-v1", PPOConfig(hidden_sizes=(16, 16), rollout_steps=64, batch_size=32, epochs=2), seed=0,
+                eval_every=1000, eval_episodes=1, progress=False)
+    try:
+        with torch.no_grad():
+            for p in agent.policy.parameters():
+                p.fill_(float("nan"))
+        with pytest.raises(NonFiniteStateError, match="episode 1"):
+            agent.learn(64)
+    finally:
+        agent.close()
+
