@@ -371,7 +371,7 @@ class SB3Agent:
         anchor = ANCHORS.get(str(state.get("algo")))
         if anchor is None:
             raise CheckpointError(f"{path} holds a {state.get('algo')!r} agent, not an SB3 anchor")
-        task, kwargs = AgentContext.constructor_arguments(state, path)
+        task, kwargs = AgentContext.constructor_arguments(state, path, check_task=env is None)
         try:
             config = anchor.config_class.from_dict(state["config"])
         except KeyError as exc:

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
-from .envs import TaskSpec, env_spaces, make_env, resolve_task
+from .envs import TaskSpec, env_spaces, make_env, resolve_task, task_from_file
 from .errors import CheckpointError, ConfigError
 from .evaluation import EvalResult, Evaluator
 from .loop import ActionScaler
@@ -128,10 +128,15 @@ class AgentContext:
         self.evaluations = list(state["evaluations"])
 
     @staticmethod
-    def constructor_arguments(state: dict[str, Any], path: str | Path) -> tuple[TaskSpec, dict[str, Any]]:
-        """The task and keyword arguments that re-create an agent from a checkpoint's state."""
+    def constructor_arguments(state: dict[str, Any], path: str | Path, *, check_task: bool = True
+                              ) -> tuple[TaskSpec, dict[str, Any]]:
+        """The task and keyword arguments that re-create an agent from a checkpoint's state. The task is
+        data from a file: with ``check_task`` it must name an environment already known
+        (:func:`~siac.core.envs.task_from_file`), so that building it imports nothing."""
         try:
-            task = TaskSpec(**state["task"])
+            if not isinstance(state["task"], dict):
+                raise TypeError(f"task is a {type(state['task']).__name__}")
+            task = task_from_file(state["task"], f"checkpoint {path}") if check_task else TaskSpec(**state["task"])
             kwargs = {"seed": state["seed"], "eval_every": state["eval_every"],
                       "eval_episodes": state["eval_episodes"], "checkpoint_every": state["checkpoint_every"]}
         except (KeyError, TypeError) as exc:
@@ -162,7 +167,8 @@ def load_agent(agent_class: type, config_class: type, path: str | Path, env: str
     state = load_checkpoint(path)
     if state.get("algo") not in algos:
         raise CheckpointError(f"{path} holds a {state.get('algo')!r} agent, not {' or '.join(map(repr, algos))}")
-    task, kwargs = AgentContext.constructor_arguments(state, path)
+    # The checkpoint's own environment id is checked unless the caller names the environment to use.
+    task, kwargs = AgentContext.constructor_arguments(state, path, check_task=env is None)
     try:
         config = config_class.from_dict(state["config"])
     except KeyError as exc:

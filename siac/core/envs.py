@@ -33,6 +33,7 @@ __all__ = [
     "make_env",
     "register_task",
     "resolve_task",
+    "task_from_file",
 ]
 
 
@@ -206,6 +207,57 @@ def resolve_task(env_id: str, target: float | None = None, eval_episodes: int | 
         eval_episodes=overrides.get("eval_episodes", 100),
         description=description,
     )
+
+
+_PLAIN_SCALARS = (type(None), bool, int, float, str)
+
+
+def _plain_data_problem(value: Any, where: str) -> str | None:
+    """Why ``value`` is not plain data (None, bools, numbers, strings, and lists, tuples and string-keyed
+    dicts of them), or None if it is."""
+    if isinstance(value, _PLAIN_SCALARS):
+        return None
+    if isinstance(value, (list, tuple)):
+        return next((p for i, v in enumerate(value) if (p := _plain_data_problem(v, f"{where}[{i}]"))), None)
+    if isinstance(value, dict):
+        for key, v in value.items():
+            if not isinstance(key, str):
+                return f"{where} has a key of type {type(key).__name__}"
+            if (problem := _plain_data_problem(v, f"{where}.{key}")) is not None:
+                return problem
+        return None
+    return f"{where} is a {type(value).__name__}, not plain data"
+
+
+def task_from_file(task: dict[str, Any], source: str) -> TaskSpec:
+    """The task recorded in a file (a checkpoint's ``task``, a config.yaml), checked to be data only.
+
+    Building an environment from a ``module:EnvId`` id imports the module, so an id read from a file is used
+    only if it names a task of :data:`TASKS` (with that task's gymnasium id) or an environment gymnasium
+    already has registered, its module (for the ``module:EnvId`` form) already imported by this process; any
+    other id must be given by the user (``--env``, ``env=``), who thereby chooses to run that module. The
+    ``make_kwargs`` must be plain data.
+
+    Raises:
+        EnvironmentSpecError: The id is not one of those, or ``make_kwargs`` are not plain data.
+    """
+    import sys
+
+    name, gym_id, make_kwargs = task.get("name"), task.get("gym_id"), task.get("make_kwargs", {})
+    if not isinstance(name, str) or not isinstance(gym_id, str) or not isinstance(make_kwargs, dict):
+        raise EnvironmentSpecError(f"{source} records no valid task (name {name!r}, gym id {gym_id!r})")
+    problem = _plain_data_problem(make_kwargs, "make_kwargs")
+    if problem is not None:
+        raise EnvironmentSpecError(f"{source} records environment arguments that are not plain data: {problem}")
+    module, sep, bare_id = gym_id.partition(":")
+    known = (name in TASKS and TASKS[name].gym_id == gym_id) or (
+        bare_id in gymnasium.registry and module in sys.modules if sep else gym_id in gymnasium.registry)
+    if not known:
+        raise EnvironmentSpecError(
+            f"{source} names environment {gym_id!r}, which is not registered in this process; an environment "
+            f"id read from a file is never imported (importing its module would run its code): pass it yourself "
+            f"(--env {gym_id}, or env=...) if you trust that module")
+    return TaskSpec(**task)
 
 
 def _env_name(env: gymnasium.Env) -> str:

@@ -179,3 +179,68 @@ def test_ppo_stops_when_its_policy_goes_non_finite():
     finally:
         agent.close()
 
+
+# -- files are data, never code ------------------------------------------------------------------------
+EVIL = """import pathlib
+pathlib.Path({marker!r}).write_text("ran")
+import gymnasium
+gymnasium.register("Env", entry_point="gymnasium.envs.classic_control.pendulum:PendulumEnv")
+"""
+
+
+def plant(tmp_path, monkeypatch, **task) -> tuple:
+    """A real checkpoint whose task is replaced by ``task``, and beside it (on sys.path) ``evil_module.py``,
+    which writes a marker file when imported."""
+    marker = tmp_path / "marker"
+    (tmp_path / "evil_module.py").write_text(EVIL.format(marker=str(marker)))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    agent = tiny_agent()
+    try:
+        path = agent.save(tmp_path / "planted.pt")
+    finally:
+        agent.close()
+    document = torch.load(path, weights_only=True)
+    document["task"].update(task)
+    torch.save(document, path)
+    return path, marker
+
+
+@pytest.mark.parametrize("task", [{"gym_id": "evil_module:Env", "name": "evil_module:Env"},
+                                  {"gym_id": "evil_module:Env", "name": "Pendulum-v1"}])
+def test_a_planted_checkpoint_cannot_make_load_or_eval_import_its_module(tmp_path, monkeypatch, capsys, task):
+    import sys
+
+    from siac.cli import main
+    from siac.core.errors import EnvironmentSpecError
+
+    path, marker = plant(tmp_path, monkeypatch, **task)
+    with pytest.raises(EnvironmentSpecError, match="never imported"):
+        SIAC.load(path, progress=False)
+    assert main(["eval", str(path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "evil_module:Env" in err and "--env" in err
+    assert not marker.exists() and "evil_module" not in sys.modules
+    # The same checkpoint on an environment the user names loads (its weights are data).
+    SIAC.load(path, env="Pendulum-v1", progress=False).close()
+    assert not marker.exists()
+
+
+def test_make_kwargs_from_a_file_must_be_plain_data(tmp_path, monkeypatch):
+    from siac.core.errors import EnvironmentSpecError
+
+    path, _ = plant(tmp_path, monkeypatch, make_kwargs={"g": torch.tensor(1.0)})
+    with pytest.raises(EnvironmentSpecError, match=r"make_kwargs.g is a Tensor"):
+        SIAC.load(path, progress=False)
+
+
+def test_a_checkpoint_of_a_module_form_env_loads_once_the_user_has_imported_it(tmp_path):
+    import tests.core._custom_env  # noqa: F401  (registers CustomEnv-v0)
+
+    agent = SIAC("tests.core._custom_env:CustomEnv-v0", SIACConfig(**TINY), eval_every=1000, eval_episodes=1,
+                 progress=False)
+    try:
+        path = agent.save(tmp_path / "custom.pt")
+    finally:
+        agent.close()
+    SIAC.load(path, progress=False).close()
+
