@@ -244,3 +244,29 @@ def test_a_checkpoint_of_a_module_form_env_loads_once_the_user_has_imported_it(t
         agent.close()
     SIAC.load(path, progress=False).close()
 
+
+# -- SIGTERM -------------------------------------------------------------------------------------------
+def test_sigterm_is_handled_like_ctrl_c(tmp_path):
+    import os
+    import signal
+
+    agent = tiny_agent(run_dir=tmp_path / "run")
+    learner, original = agent.run.learner, agent.run.learner.update
+    calls = [0]
+
+    def update(*args):
+        calls[0] += 1
+        if calls[0] == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return original(*args)
+
+    learner.update = update
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        with pytest.raises(TrainingInterrupted, match="checkpoint saved") as info:
+            agent.learn(400)
+    finally:
+        agent.close()
+    assert signal.getsignal(signal.SIGTERM) == before
+    saved = load_checkpoint(info.value.checkpoint)
+    assert saved["loop"]["phase"] == "update" and saved["loop"]["round_update"] == 3
