@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -167,6 +168,10 @@ def one_line_summary(summary: dict) -> str:
 def evaluate(args: EvalCommand) -> int:
     from siac.core.evaluation import record_video
 
+    if args.episodes < 1:
+        raise UserError(f"--episodes must be at least 1, got {args.episodes}")
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", args.device):
+        raise UserError(f"--device must be cpu, cuda or cuda:<index>, got {args.device!r}")
     path = _resolve_checkpoint(args.path)
     algorithm = get_algorithm(str(load_checkpoint(path).get("algo")))
     agent = algorithm.agent_class.load(path, env=args.env, device=args.device, progress=False)

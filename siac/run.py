@@ -13,6 +13,8 @@ text), fields of :class:`RunSpec` and keys of config.yaml. Adding a run setting 
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -45,6 +47,28 @@ class RunSettings:
     """Show a progress bar."""
     tensorboard: bool = False
     """Also write TensorBoard logs to <out>/tensorboard."""
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def validate_settings(settings: RunSettings) -> None:
+    """Raise :class:`ConfigError` (one line, before any environment or network is built) for a run setting
+    out of its range: a count below 1, a non-finite target, an unknown device."""
+    for name in ("eval_every", "checkpoint_every"):
+        if not _positive_int(getattr(settings, name)):
+            raise ConfigError(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(settings, name)!r}")
+    for name in ("eval_episodes", "threads"):
+        value = getattr(settings, name)
+        if value is not None and not _positive_int(value):
+            raise ConfigError(f"--{name.replace('_', '-')} must be a positive integer, got {value!r}")
+    target = settings.target
+    if target is not None and (isinstance(target, bool) or not isinstance(target, (int, float))
+                               or not math.isfinite(target)):
+        raise ConfigError(f"--target must be a finite number, got {settings.target!r}")
+    if not isinstance(settings.device, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", settings.device):
+        raise ConfigError(f"--device must be cpu, cuda or cuda:<index>, got {settings.device!r}")
 
 
 #: config.yaml's names for the run settings and spec fields it records under another name (kept from the
@@ -92,6 +116,11 @@ class RunSpec(RunSettings):
     configuration is resumed from its last checkpoint."""
 
     def __post_init__(self) -> None:
+        validate_settings(self)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
+            raise ConfigError(f"--seed must be an integer from 0 to 2**32 - 1, got {self.seed!r}")
+        if isinstance(self.total_steps, bool) or not isinstance(self.total_steps, int) or self.total_steps < 1:
+            raise ConfigError(f"--total-steps must be a positive integer, got {self.total_steps!r}")
         algorithm = get_algorithm(self.algo)
         name = self.preset if self.preset is not None else algorithm.default_preset
         if name not in algorithm.presets:

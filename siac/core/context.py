@@ -61,6 +61,8 @@ class AgentContext:
     ):
         if eval_every < 1 or checkpoint_every < 1:
             raise ConfigError("eval_every and checkpoint_every must be >= 1")
+        if eval_episodes is not None and eval_episodes < 1:  # 0 must not silently mean the task's default
+            raise ConfigError(f"eval_episodes must be at least 1, got {eval_episodes}")
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ConfigError("--device cuda was asked for, but no CUDA GPU is available")
         self.task = task_from(env, target_return)

@@ -8,7 +8,6 @@ from __future__ import annotations
 import signal
 import threading
 
-
 #: The signals that ask a run to stop at the next check.
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 

@@ -270,3 +270,47 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path):
     assert signal.getsignal(signal.SIGTERM) == before
     saved = load_checkpoint(info.value.checkpoint)
     assert saved["loop"]["phase"] == "update" and saved["loop"]["round_update"] == 3
+
+
+# -- bad command-line input ----------------------------------------------------------------------------
+@pytest.mark.parametrize(("option", "match"), [
+    (["--eval-episodes", "0"], "--eval-episodes must be a positive integer"),
+    (["--eval-episodes", "-1"], "--eval-episodes must be a positive integer"),
+    (["--seed", "-1"], "--seed must be an integer from 0"),
+    (["--threads", "0"], "--threads must be a positive integer"),
+    (["--device", "tpu"], "--device must be cpu, cuda"),
+    (["--target", "nan"], "--target must be a finite number"),
+    (["--target", "inf"], "--target must be a finite number"),
+    (["--eval-every", "0"], "--eval-every must be a positive integer"),
+    (["--total-steps", "0"], "--total-steps must be a positive integer"),
+])
+def test_a_bad_run_setting_is_one_line_and_exit_2_before_anything_is_built(tmp_path, monkeypatch, capsys, option,
+                                                                           match):
+    from siac.cli import main
+    from siac.core import context
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an environment was built for an invalid input")
+
+    monkeypatch.setattr(context, "make_env", refuse)
+    assert main(["train", "--env", "Pendulum-v1", "--out", str(tmp_path / "run"), *option]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and match in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(("option", "match"), [(["--episodes", "0"], "--episodes must be at least 1"),
+                                               (["--device", "tpu"], "--device must be cpu, cuda")])
+def test_a_bad_eval_option_is_one_line_and_exit_2(tmp_path, capsys, option, match):
+    from siac.cli import main
+
+    assert main(["eval", str(tmp_path / "nothing.pt"), *option]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and match in err
+
+
+def test_eval_episodes_0_in_the_python_api_is_an_error_not_the_default():
+    from siac.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="eval_episodes must be at least 1"):
+        SIAC("Pendulum-v1", SIACConfig(**TINY), eval_episodes=0, progress=False)
