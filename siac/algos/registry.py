@@ -62,6 +62,11 @@ def _register_builtin() -> None:
     register_algorithm(AlgorithmEntry(
         "siac", "Stochastic Integrated Actor-Critic", SIACConfig, siac_config.PRESET_DESCRIPTIONS,
         siac_config.DEFAULT_PRESET, siac_config.preset, SIAC, learn_together))
+    from siac.algos import iac
+
+    register_algorithm(AlgorithmEntry(
+        "iac", "Integrated Actor-Critic (deterministic, on SIAC's network)", iac.IACConfig,
+        iac.config.PRESET_DESCRIPTIONS, iac.DEFAULT_PRESET, iac.preset, iac.IAC, iac.learn_together))
     for name, label in (("ppo", "Proximal Policy Optimization"), ("a2c", "Advantage Actor-Critic")):
         presets = {k: f"Table IV variant ({k[-1]})" for k in ppo_pkg.PRESETS if k.startswith(name)}
         register_algorithm(AlgorithmEntry(
