@@ -13,6 +13,7 @@ from siac.algos.iac.learner import (
     adaptive_objective,
     compute_target,
     compute_terms,
+    loss_gradients,
 )
 from siac.algos.iac.networks import DeterministicIntegratedNetwork
 from siac.algos.offpolicy_baselines.td3 import smoothed_target_action
@@ -167,6 +168,22 @@ def test_target_is_the_smoothed_clipped_double_q_of_the_target_network():
     # The online network gives another value: the target really comes from phi'.
     online = {n: p.detach() for n, p in net.named_parameters()}
     assert not torch.allclose(compute_target(net, online, batch, noise, _hp()), y)
+
+
+def test_the_updates_critic_loss_uses_the_target_networks_target():
+    net, target_net = _nets()
+    params = {n: p.detach() for n, p in net.named_parameters()}
+    target_params = {n: p.detach() for n, p in target_net.named_parameters()}
+    gen = torch.Generator().manual_seed(7)
+    batch, noise = _batch(gen), torch.randn(N, ACT, generator=gen)
+    _, terms = loss_gradients(net, params, target_params, torch.tensor(0.3), batch, noise, torch.tensor(1.0),
+                              _hp())
+    with torch.no_grad():
+        next_action = smoothed_target_action(target_net.action(batch.next_obs), noise, 0.2, 0.5)
+        y = batch.reward + 0.99 * torch.minimum(*target_net.q_values(batch.next_obs, next_action))
+    critic, reg, _ = _by_hand(net, target_net, batch, y)
+    assert float(terms.critic) == pytest.approx(critic, rel=1e-5)
+    assert float(terms.regulariser) == pytest.approx(reg, rel=1e-5)
 
 
 def test_the_target_network_is_a_separate_copy_moved_by_polyak_only():
