@@ -39,7 +39,7 @@ class TrainCommand(Generic[ConfigT]):
     settings: Annotated[RunSettings, tyro.conf.OmitArgPrefixes]
     """How the run is carried out and recorded."""
     algo: str = "siac"
-    """Algorithm: siac, sac, td3, ppo, a2c, or one of Stable-Baselines3's under our protocol (sb3-sac, sb3-td3,
+    """Algorithm: siac, iac, sac, td3, ppo, a2c, or one of Stable-Baselines3's under our protocol (sb3-sac, sb3-td3,
     sb3-ppo, sb3-a2c, sb3-crossq, sb3-tqc); `siac train --algo sac --help` lists its hyperparameters and
     `siac --help` every algorithm with its presets."""
     preset: str = DEFAULT_PRESET
@@ -53,7 +53,7 @@ class TrainCommand(Generic[ConfigT]):
     seed: int = 0
     """Random seed. Seeds 0-49 are for reported results; use seeds >= 100 while developing."""
     seeds: str | None = None
-    """Train several independent seeds in one process, e.g. 0-7 or 0,3,5: for siac, sac and td3 with batched
+    """Train several independent seeds in one process, e.g. 0-7 or 0,3,5: for siac, iac, sac and td3 with batched
     updates, for ppo and a2c one after another. Each seed gets its own run directory: <out>/seed<i>, or the default
     directory of each seed."""
     out: Path | None = None
