@@ -330,7 +330,8 @@ def test_cuda_update_matches_cpu():
 def test_iac_learns_pendulum():
     # Pendulum is no paper task. The preset's zeta = 1e-4 and eta = 5e-4 are slow for a 5,000-sampling test
     # (seed 100 was at -1,514 after 4,000); with 1e-3, 5e-3 and m = 64 seed 100 was at -376 after 4,000 and
-    # -122 after 5,000 samplings (5 episodes); an untrained policy scores about -1,200 to -1,600.
+    # -122 after 5,000 samplings (5 episodes); with these settings seeds 101 and 102 scored -175 and -190 (10
+    # episodes) after 5,000. An untrained policy scores about -1,200 to -1,600.
     cfg = preset("iac", width=64, lr=1e-3, polyak=5e-3, reward_scale=0.1, round_steps=200, iterations=200)
     agent = IAC("Pendulum-v1", cfg, seed=100, eval_every=10**9, eval_episodes=10, progress=False)
     agent.learn(5_000)
