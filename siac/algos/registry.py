@@ -53,11 +53,10 @@ def get_algorithm(name: str) -> AlgorithmEntry:
 
 def _register_builtin() -> None:
     from siac.algos import ppo as ppo_pkg
-    from siac.algos.offpolicy_baselines import common as baseline_common
     from siac.algos.offpolicy_baselines import sac, td3
     from siac.algos.siac import SIAC, SIACConfig
     from siac.algos.siac import config as siac_config
-    from siac.algos.siac.agent import learn_together
+    from siac.core.offpolicy_agent import learn_together
 
     register_algorithm(AlgorithmEntry(
         "siac", "Stochastic Integrated Actor-Critic", SIACConfig, siac_config.PRESET_DESCRIPTIONS,
@@ -66,7 +65,7 @@ def _register_builtin() -> None:
 
     register_algorithm(AlgorithmEntry(
         "iac", "Integrated Actor-Critic (deterministic, on SIAC's network)", iac.IACConfig,
-        iac.config.PRESET_DESCRIPTIONS, iac.DEFAULT_PRESET, iac.preset, iac.IAC, iac.learn_together))
+        iac.config.PRESET_DESCRIPTIONS, iac.DEFAULT_PRESET, iac.preset, iac.IAC, learn_together))
     for name, label in (("ppo", "Proximal Policy Optimization"), ("a2c", "Advantage Actor-Critic")):
         presets = {k: f"Table IV variant ({k[-1]})" for k in ppo_pkg.PRESETS if k.startswith(name)}
         register_algorithm(AlgorithmEntry(
@@ -76,7 +75,7 @@ def _register_builtin() -> None:
         agent = module.SAC if module is sac else module.TD3
         register_algorithm(AlgorithmEntry(
             agent.algo, label, agent.config_class, module.PRESET_DESCRIPTIONS, module.DEFAULT_PRESET, module.preset,
-            agent, baseline_common.learn_together))
+            agent, learn_together))
     from siac.anchors import algorithm_entries  # Stable-Baselines3's algorithms (optional packages)
 
     for entry in algorithm_entries():

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from siac.algos.offpolicy_baselines import sac as sac_module
-from siac.algos.offpolicy_baselines.common import learn_together
 from siac.algos.offpolicy_baselines.sac import SAC, SACConfig, SACLearner, preset
 from siac.core.distributions import tanh_gaussian_sample
+from siac.core.offpolicy_agent import learn_together
 from tests.anchors.conftest import need_zoo
 
 from .sb3_reference import (

@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from siac.algos.offpolicy_baselines import td3 as td3_module
-from siac.algos.offpolicy_baselines.common import learn_together
 from siac.algos.offpolicy_baselines.td3 import TD3, TD3Config, TD3Learner, preset
+from siac.core.offpolicy_agent import learn_together
 
 from .sb3_reference import (
     ACT_DIM,

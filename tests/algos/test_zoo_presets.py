@@ -12,11 +12,12 @@ import torch
 import yaml
 
 from siac.algos.offpolicy_baselines import sac, td3
-from siac.algos.offpolicy_baselines.common import BaselineRounds, learn_together, stack_states
+from siac.algos.offpolicy_baselines.common import BaselineRounds, stack_states
 from siac.algos.offpolicy_baselines.zoo_presets import ZOO_PRESETS, map_zoo_entry
 from siac.anchors import zoo
 from siac.anchors.extras import MissingExtraError
 from siac.anchors.zoo import ZooError
+from siac.core.offpolicy_agent import learn_together
 from tests.anchors.conftest import need_zoo
 
 MODULES = {"sac": sac, "td3": td3}

@@ -19,15 +19,12 @@ import torch
 
 from siac.algos.siac.schedule import growth_schedule
 from siac.core.buffer import ReplayBuffer
-from siac.core.checkpoint import save_checkpoint
-from siac.core.context import AgentContext, load_agent, restoring, seed_streams
+from siac.core.context import AgentContext, seed_streams
 from siac.core.envs import TaskSpec
-from siac.core.errors import ConfigError
-from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters
-from siac.core.offpolicy import LoopSettings, OffPolicyRun, RoundHooks, train_runs
-from siac.core.session import TrainingSession, summarise
+from siac.core.offpolicy import LoopSettings, OffPolicyRun, RoundHooks
+from siac.core.offpolicy_agent import OffPolicyAgent, learn_together
 
 from .config import IACConfig
 from .learner import IACHyper, IACLearner
@@ -69,11 +66,12 @@ class IACRounds(RoundHooks):
         self.rho = float(state["rho"])
 
 
-class IAC:
+class IAC(OffPolicyAgent):
     """An IAC agent on one Box-action environment."""
 
     algo = ALGO
     config_class = IACConfig
+    progress_fields = PROGRESS_FIELDS
 
     def __init__(
         self,
@@ -130,95 +128,12 @@ class IAC:
         return self.obs_spec.flat_dim
 
     @property
-    def seed(self) -> int:
-        return self.ctx.seed
-
-    @property
     def net(self) -> DeterministicIntegratedNetwork:
         return self.learner.net
-
-    @property
-    def buffer(self) -> ReplayBuffer:
-        return self.run.buffer
 
     @property
     def trainable_params(self) -> int:
         return count_parameters(self.net)
 
-    @property
-    def env_steps(self) -> int:
-        """Environment samplings so far: warm-up included, evaluation excluded."""
-        return self.run.state.env_steps
 
-    def run_config(self, total_steps: int | None = None) -> dict[str, Any]:
-        return self.ctx.run_config(ALGO, total_steps, self.config.to_dict())
-
-    # -- acting ------------------------------------------------------------------------------------
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Action(s) in the environment's units for one observation or a batch; exploration actions draw
-        their noise from this agent's acting stream."""
-        spec = self.obs_spec
-        obs = np.asarray(obs, dtype=spec.numpy_dtype)
-        single = obs.ndim == len(spec.shape)
-        if obs.shape[-len(spec.shape):] != spec.shape:
-            raise ValueError(f"observation of shape {obs.shape}; the agent expects {spec.shape} or a batch of them")
-        obs_t = torch.as_tensor(obs[None] if single else obs, device=self.device)
-        if deterministic:
-            action = self.learner.act(obs_t)
-        else:
-            noise = torch.randn((obs_t.shape[0], self.act_dim), generator=self.run.act_generator, device=self.device)
-            action = self.learner.explore(obs_t, noise)
-        env_action = self.scaler.to_env(action.cpu().numpy())
-        return env_action[0] if single else env_action
-
-    def evaluate(self, n_episodes: int | None = None) -> EvalResult:
-        """The evaluation protocol: n episodes with deterministic actions on separate env instances."""
-        return self.ctx.evaluate(lambda o: self.predict(o, deterministic=True), n_episodes)
-
-    # -- training ----------------------------------------------------------------------------------
-    def session(self, total_steps: int) -> TrainingSession:
-        return TrainingSession(self, total_steps, PROGRESS_FIELDS)
-
-    def learn(self, total_steps: int) -> IAC:
-        """Train until ``total_steps`` environment samplings (warm-up included); a run directory's
-        checkpoint of the same run is resumed first."""
-        learn_together([self], total_steps)
-        return self
-
-    # -- persistence -------------------------------------------------------------------------------
-    def summary_extras(self) -> dict[str, Any]:
-        return {"updates": self.run.state.updates}
-
-    def summary(self) -> dict[str, Any]:
-        return summarise(self)
-
-    def save(self, path: str | Path, include_buffer: bool = False) -> Path:
-        """Write the agent (and, for resuming training, the replay buffer) atomically to ``path``."""
-        state = {"algo": ALGO, "config": self.config.to_dict(), **self.ctx.state(),
-                 **self.run.state_dict(include_buffer)}
-        return save_checkpoint(state, path)
-
-    def restore(self, state: dict[str, Any], buffer: bool = True) -> None:
-        with restoring():
-            self.ctx.restore(state)
-            self.run.load_state_dict(state, buffer=buffer)
-
-    @classmethod
-    def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
-             run_dir: str | Path | None = None, progress: bool = True) -> IAC:
-        """Re-create an agent from :meth:`save`'s file (its environment unless ``env`` is given)."""
-        return load_agent(cls, IACConfig, path, env, algos=(ALGO,), device=device, run_dir=run_dir,
-                          progress=progress)
-
-    def close(self) -> None:
-        self.ctx.close()
-
-
-def learn_together(agents: list[IAC], total_steps: int) -> None:
-    """Train several seeds of one configuration in one process, their acting and updates batched."""
-    if total_steps < 1:
-        raise ConfigError(f"total_steps must be >= 1, got {total_steps}")
-    shapes = {(a.obs_spec, a.act_dim, str(a.device)) for a in agents}
-    if not agents or len(shapes) != 1 or len({repr(a.config) for a in agents}) != 1:
-        raise ValueError("the seeds trained together must share the environment, configuration and device")
-    train_runs([a.run for a in agents], total_steps, lambda i: agents[i].session(total_steps))
+__all__ = ["IAC", "learn_together"]

@@ -26,17 +26,15 @@ from torch.func import functional_call
 
 from siac.anchors.zoo import LinearSchedule
 from siac.core.buffer import ReplayBuffer
-from siac.core.checkpoint import save_checkpoint
 from siac.core.configs import config_from_dict, config_to_dict
-from siac.core.context import AgentContext, load_agent, restoring, seed_streams
+from siac.core.context import AgentContext, seed_streams
 from siac.core.envs import TaskSpec
 from siac.core.errors import ConfigError
-from siac.core.evaluation import EvalResult
 from siac.core.loop import EnvRunner
 from siac.core.nn import count_parameters, mlp
-from siac.core.offpolicy import LoopSettings, OffPolicyRun, RoundHooks, train_runs
+from siac.core.offpolicy import LoopSettings, OffPolicyRun, RoundHooks
+from siac.core.offpolicy_agent import OffPolicyAgent
 from siac.core.optim import AdamState, adam_step_
-from siac.core.session import TrainingSession, summarise
 from siac.core.types import Batch
 
 Params = dict[str, torch.Tensor]
@@ -355,12 +353,11 @@ class ActorCriticGroup:
 
 
 # -- the agent -------------------------------------------------------------------------------------------
-class BaselineAgent:
+class BaselineAgent(OffPolicyAgent):
     """An off-policy baseline on one Box-action environment, on the shared loop; subclasses name the
     algorithm (``algo``), its config class and build its learner."""
 
-    algo: str
-    config_class: type
+    progress_fields = PROGRESS_FIELDS
 
     def __init__(
         self,
@@ -406,92 +403,7 @@ class BaselineAgent:
         raise NotImplementedError
 
     @property
-    def seed(self) -> int:
-        return self.ctx.seed
-
-    @property
-    def buffer(self) -> ReplayBuffer:
-        return self.run.buffer
-
-    @property
     def trainable_params(self) -> int:
         return count_parameters(self.learner.actor) + count_parameters(self.learner.critic)
 
-    @property
-    def env_steps(self) -> int:
-        """Environment samplings so far: warm-up included, evaluation excluded."""
-        return self.run.state.env_steps
 
-    def run_config(self, total_steps: int | None = None) -> dict[str, Any]:
-        return self.ctx.run_config(self.algo, total_steps, self.config.to_dict())
-
-    # -- acting ------------------------------------------------------------------------------------
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Action(s) in the environment's units for one observation (obs_dim,) or a batch (n, obs_dim).
-        Exploration actions draw their noise from this agent's acting stream."""
-        obs = np.asarray(obs, dtype=np.float32)
-        single = obs.ndim == 1
-        if obs.shape[-1] != self.obs_dim:
-            raise ValueError(f"observation has {obs.shape[-1]} features, the agent expects {self.obs_dim}")
-        obs_t = torch.as_tensor(obs[None] if single else obs, device=self.device)
-        if deterministic:
-            action = self.learner.act(obs_t)
-        else:
-            noise = torch.randn((obs_t.shape[0], self.act_dim), generator=self.run.act_generator, device=self.device)
-            action = self.learner.explore(obs_t, noise)
-        env_action = self.ctx.scaler.to_env(action.cpu().numpy())
-        return env_action[0] if single else env_action
-
-    def evaluate(self, n_episodes: int | None = None) -> EvalResult:
-        """The evaluation protocol: n episodes with deterministic actions on separate env instances."""
-        return self.ctx.evaluate(lambda o: self.predict(o, deterministic=True), n_episodes)
-
-    # -- training ----------------------------------------------------------------------------------
-    def session(self, total_steps: int) -> TrainingSession:
-        return TrainingSession(self, total_steps, PROGRESS_FIELDS)
-
-    def learn(self, total_steps: int):
-        """Train until ``total_steps`` environment samplings (warm-up included); a run directory's
-        checkpoint of the same run is resumed first."""
-        learn_together([self], total_steps)
-        return self
-
-    # -- persistence -------------------------------------------------------------------------------
-    def summary_extras(self) -> dict[str, Any]:
-        return {"updates": self.run.state.updates}
-
-    def summary(self) -> dict[str, Any]:
-        return summarise(self)
-
-    def save(self, path: str | Path, include_buffer: bool = False) -> Path:
-        """Write the agent (and, for resuming training, the replay buffer) atomically to ``path``."""
-        state = {"algo": self.algo, "config": self.config.to_dict(), **self.ctx.state(),
-                 **self.run.state_dict(include_buffer)}
-        return save_checkpoint(state, path)
-
-    def restore(self, state: dict[str, Any], buffer: bool = True) -> None:
-        with restoring():
-            self.ctx.restore(state)
-            self.run.load_state_dict(state, buffer=buffer)
-
-    @classmethod
-    def load(cls, path: str | Path, env: str | TaskSpec | gym.Env | None = None, *, device: str = "cpu",
-             run_dir: str | Path | None = None, progress: bool = True):
-        """Re-create an agent from :meth:`save`'s file (its environment unless ``env`` is given)."""
-        return load_agent(cls, cls.config_class, path, env, algos=(cls.algo,), device=device, run_dir=run_dir,
-                          progress=progress)
-
-    def close(self) -> None:
-        self.ctx.close()
-
-
-def learn_together(agents: list[BaselineAgent], total_steps: int) -> None:
-    """Train several seeds of one configuration in one process, their acting and updates batched (each
-    seed gets exactly what it would get alone; see :func:`siac.core.offpolicy.train_runs`)."""
-    if total_steps < 1:
-        raise ConfigError(f"total_steps must be >= 1, got {total_steps}")
-    shapes = {(type(a), a.obs_dim, a.act_dim, str(a.device)) for a in agents}
-    if not agents or len(shapes) != 1 or len({repr(a.config) for a in agents}) != 1:
-        raise ValueError("the seeds trained together must share the algorithm, environment, configuration "
-                         "and device")
-    train_runs([a.run for a in agents], total_steps, lambda i: agents[i].session(total_steps))
