@@ -1,4 +1,4 @@
-"""Command line: ``siac train``, ``siac eval`` and ``siac params``.
+"""Command line: ``siac train``, ``siac eval``, ``siac params`` and ``siac bench`` (:mod:`siac.bench.runner`).
 
 Every option's help text comes from the documented fields of the configuration dataclasses.
 Errors caused by the input print one line and exit with status 2; Ctrl-C saves a checkpoint and exits
@@ -219,10 +219,11 @@ TABLE_V = {(8, 2): 676_352, (24, 4): 681_472, (28, 8): 684_544}
 
 
 def _usage() -> str:
-    lines = ["usage: siac {train,eval,params} [--help]", "",
+    lines = ["usage: siac {train,eval,params,bench} [--help]", "",
              "  train   train an agent on a Box-action Gymnasium environment",
              "  eval    evaluate a saved agent, optionally recording a video",
-             "  params  count the trainable parameters of a SIAC configuration (Table V)", "",
+             "  params  count the trainable parameters of a SIAC configuration (Table V)",
+             "  bench   train a grid of algorithms x tasks x seeds, resumably; bench status, bench adopt", "",
              "algorithms and presets (--algo, --preset):"]
     for entry in ALGORITHMS.values():
         lines.append(f"  {entry.name}: {entry.description} (default preset {entry.default_preset})")
@@ -232,13 +233,17 @@ def _usage() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {"train": train, "eval": evaluate, "params": params}
+    commands = {"train": train, "eval": evaluate, "params": params, "bench": None}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         asked = bool(argv) and argv[0] in ("-h", "--help")
         print(_usage(), file=sys.stdout if asked else sys.stderr)
         return 0 if asked else 2
     name, rest = argv[0], argv[1:]
     try:
+        if name == "bench":
+            from siac.bench.runner import main as bench
+
+            return bench(rest)
         if name == "train":
             algorithm, preset_name, default_cfg = _algorithm_and_preset(rest)
             defaults = TrainCommand(env="", config=default_cfg, settings=RunSettings(), algo=algorithm.name,

@@ -1,0 +1,236 @@
+"""A benchmark grid: arms (an algorithm with a preset and overrides) × tasks × seeds under one evaluation
+protocol, expanded into one :class:`~siac.run.RunSpec` per run and validated before any run starts.
+
+A grid comes from the command line (``--algos siac,sac --envs ... --seeds 0-4``) or from a YAML file::
+
+    envs: [LunarLanderContinuous-v3]
+    seeds: 0-4              # or a list: [0, 1, 2]
+    total_steps: 200000
+    eval_every: 10000       # optional: the protocol's settings
+    eval_episodes: 100
+    target: null
+    checkpoint_every: 10000
+    arms:
+      - {algo: siac, preset: l5}
+      - {algo: sb3-sac, preset: zoo, name: sb3-sac-zoo}
+      - {algo: ppo, overrides: {hidden_sizes: [64, 64]}}
+
+An arm's name (default: its algorithm) names its runs' directories, DIR/runs/<arm>/<env>/seed<s>.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from siac.core.errors import UserError
+from siac.run import RunSpec
+
+#: The protocol settings a grid may set (fields of RunSpec), with their defaults.
+PROTOCOL_DEFAULTS: dict[str, Any] = {"eval_every": 10_000, "eval_episodes": None, "target": None,
+                                     "checkpoint_every": 10_000}
+_GRID_KEYS = {"arms", "envs", "seeds", "total_steps", *PROTOCOL_DEFAULTS}
+_ARM_KEYS = {"algo", "preset", "name", "overrides"}
+
+
+def parse_seeds(text: str | int | list) -> tuple[int, ...]:
+    """'0-3' -> (0, 1, 2, 3); '0,4,7' -> (0, 4, 7); a YAML list or a single int as they are."""
+    if isinstance(text, bool):
+        raise UserError(f"seeds {text!r}: expected a range like 0-4 or a list like 0,3,5")
+    if isinstance(text, int):
+        text = str(text)
+    if isinstance(text, list):
+        if not all(isinstance(s, int) and not isinstance(s, bool) for s in text):
+            raise UserError(f"seeds {text!r}: expected a list of integers")
+        text = ",".join(map(str, text))
+    from siac.cli import parse_seeds as parse
+
+    return tuple(parse(str(text)))
+
+
+def _tuplify(value: Any) -> Any:
+    """Lists (from YAML or JSON) as tuples, so that a spec stays hashable and equal to the CLI's."""
+    if isinstance(value, list):
+        return tuple(_tuplify(v) for v in value)
+    return value
+
+
+def _path_component(text: str) -> str:
+    return text.replace(":", "_").replace("/", "_")
+
+
+@dataclass(frozen=True)
+class Arm:
+    name: str
+    algo: str
+    preset: str | None = None
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "algo": self.algo, "preset": self.preset,
+                "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in self.overrides}}
+
+
+@dataclass(frozen=True)
+class GridRun:
+    """One run of a grid: its key (arm/env/seed<s>) and its spec."""
+
+    key: str
+    arm: str
+    env: str
+    seed: int
+    spec: RunSpec
+
+
+@dataclass(frozen=True)
+class Grid:
+    arms: tuple[Arm, ...]
+    envs: tuple[str, ...]
+    seeds: tuple[int, ...]
+    total_steps: int
+    eval_every: int = 10_000
+    eval_episodes: int | None = None
+    target: float | None = None
+    checkpoint_every: int = 10_000
+
+    # -- construction -------------------------------------------------------------------------------
+    @classmethod
+    def from_options(cls, algos: str, envs: str, seeds: str, total_steps: int, **protocol: Any) -> Grid:
+        names = [a.strip() for a in algos.split(",") if a.strip()]
+        if not names:
+            raise UserError("--algos: name at least one algorithm")
+        return cls.from_dict({"arms": [{"algo": a} for a in names], "envs": envs.split(","), "seeds": seeds,
+                              "total_steps": total_steps, **protocol})
+
+    @classmethod
+    def from_yaml(cls, path: Path, **cli: Any) -> Grid:
+        """A grid file; ``cli`` are values from the command line, which replace the file's where not None."""
+        try:
+            document = yaml.safe_load(Path(path).read_text())
+        except OSError as exc:
+            raise UserError(f"--grid {path}: cannot read it: {exc.strerror}") from None
+        except yaml.YAMLError as exc:
+            raise UserError(f"--grid {path}: not valid YAML: {exc}") from None
+        if not isinstance(document, dict):
+            raise UserError(f"--grid {path}: expected a mapping with arms, envs, seeds and total_steps")
+        document.update({k: v for k, v in cli.items() if v is not None})
+        return cls.from_dict(document, source=f"--grid {path}")
+
+    @classmethod
+    def from_dict(cls, document: dict[str, Any], source: str = "grid") -> Grid:
+        unknown = sorted(set(document) - _GRID_KEYS)
+        if unknown:
+            raise UserError(f"{source}: unknown key(s) {', '.join(unknown)}; a grid has "
+                            f"{', '.join(sorted(_GRID_KEYS))}")
+        for key in ("arms", "envs", "seeds", "total_steps"):
+            if document.get(key) in (None, "", []):
+                raise UserError(f"{source}: {key} is required")
+        envs = document["envs"]
+        envs = [e.strip() for e in envs.split(",")] if isinstance(envs, str) else envs
+        if not isinstance(envs, list) or not all(isinstance(e, str) and e for e in envs) or len(set(envs)) != len(envs):
+            raise UserError(f"{source}: envs must be distinct environment ids, got {document['envs']!r}")
+        total = document["total_steps"]
+        if not isinstance(total, int) or isinstance(total, bool) or total < 1:
+            raise UserError(f"{source}: total_steps must be a positive integer, got {total!r}")
+        arms = []
+        if not isinstance(document["arms"], list):
+            raise UserError(f"{source}: arms must be a list of {{algo, preset, name, overrides}}")
+        for i, raw in enumerate(document["arms"]):
+            if not isinstance(raw, dict) or "algo" not in raw:
+                raise UserError(f"{source}: arm {i + 1} must be a mapping with an algo")
+            bad = sorted(set(raw) - _ARM_KEYS)
+            if bad:
+                raise UserError(f"{source}: arm {i + 1} has unknown key(s) {', '.join(bad)}; an arm has "
+                                f"{', '.join(sorted(_ARM_KEYS))}")
+            overrides = raw.get("overrides") or {}
+            if not isinstance(overrides, dict):
+                raise UserError(f"{source}: arm {i + 1}: overrides must be a mapping of hyperparameters")
+            name = str(raw.get("name") or raw["algo"])
+            if _path_component(name) != name or name in (".", ".."):
+                raise UserError(f"{source}: arm name {name!r} cannot be a directory name")
+            arms.append(Arm(name, str(raw["algo"]), raw.get("preset"),
+                            tuple(sorted((str(k), _tuplify(v)) for k, v in overrides.items()))))
+        names = [a.name for a in arms]
+        duplicated = sorted({n for n in names if names.count(n) > 1})
+        if duplicated:
+            raise UserError(f"{source}: arm name(s) {', '.join(duplicated)} used twice; give each arm a name")
+        protocol = {k: document.get(k, d) if document.get(k) is not None else d for k, d in PROTOCOL_DEFAULTS.items()}
+        return cls(tuple(arms), tuple(envs), parse_seeds(document["seeds"]), total, **protocol)
+
+    # -- use ----------------------------------------------------------------------------------------
+    def definition(self) -> dict[str, Any]:
+        """The grid as plain data: what the results store keeps to recognise its directory's grid."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return {**fields, "arms": [a.as_dict() for a in self.arms], "envs": list(self.envs), "seeds": list(self.seeds)}
+
+    def definition_json(self) -> str:
+        return json.dumps(self.definition(), sort_keys=True)
+
+    def runs(self, directory: Path) -> list[GridRun]:
+        """Every run of the grid, arm by arm, env by env, seed by seed, each in DIR/runs/<arm>/<env>/seed<s>.
+
+        Raises:
+            UserError: an unknown algorithm or preset (from the spec).
+        """
+        runs = []
+        for arm in self.arms:
+            for env in self.envs:
+                for seed in self.seeds:
+                    out = Path(directory) / "runs" / arm.name / _path_component(env) / f"seed{seed}"
+                    spec = RunSpec(env=env, algo=arm.algo, preset=arm.preset, overrides=arm.overrides, seed=seed,
+                                   total_steps=self.total_steps, eval_every=self.eval_every,
+                                   eval_episodes=self.eval_episodes, target=self.target,
+                                   checkpoint_every=self.checkpoint_every, progress=False, threads=1, out=out)
+                    runs.append(GridRun(f"{arm.name}/{env}/seed{seed}", arm.name, env, seed, spec))
+        return runs
+
+    def validate(self, directory: Path) -> list[GridRun]:
+        """The grid's runs, after checking everything that can be checked before training: each arm's
+        algorithm, preset and hyperparameters, each task, and each arm's budget against its warm-up.
+
+        Raises:
+            UserError: the first problem found, in one line naming the arm or task.
+        """
+        from siac.core.envs import resolve_task
+
+        if self.eval_every < 1 or self.checkpoint_every < 1:
+            raise UserError("eval_every and checkpoint_every must be at least 1")
+        for env in self.envs:
+            try:
+                resolve_task(env, self.target, self.eval_episodes)
+            except UserError as exc:
+                raise UserError(f"task {env!r}: {exc}") from None
+        for arm in self.arms:
+            try:
+                spec = RunSpec(env=self.envs[0], algo=arm.algo, preset=arm.preset, overrides=arm.overrides,
+                               total_steps=self.total_steps)
+                config = spec.config()
+            except UserError as exc:
+                raise UserError(f"arm {arm.name}: {exc}") from None
+            warmup = getattr(config, "warmup_steps", None) or getattr(config, "learning_starts", None)
+            if isinstance(warmup, int) and self.total_steps < warmup:
+                raise UserError(f"arm {arm.name}: total_steps {self.total_steps} is below its warm-up of {warmup} "
+                                "samplings")
+        return self.runs(directory)
+
+
+def spec_to_json(spec: RunSpec) -> str:
+    fields = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}
+    fields["overrides"] = [[k, v] for k, v in spec.overrides]
+    fields["out"] = None if spec.out is None else str(spec.out)
+    return json.dumps(fields, sort_keys=True)
+
+
+def spec_from_json(text: str) -> RunSpec:
+    fields = json.loads(text)
+    fields["overrides"] = tuple((k, _tuplify(v)) for k, v in fields["overrides"])
+    fields["out"] = None if fields["out"] is None else Path(fields["out"])
+    return RunSpec(**fields)
+
+
+__all__ = ["Arm", "Grid", "GridRun", "parse_seeds", "spec_to_json", "spec_from_json"]

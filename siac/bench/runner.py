@@ -1,0 +1,331 @@
+"""``siac bench``: train a grid with local worker processes, resumably; ``siac bench status`` and
+``siac bench adopt``.
+
+The bench process (the driver) validates the grid, records it in the results store (see
+:mod:`siac.bench.store`), then keeps up to ``--workers`` worker processes busy: it claims a run, spawns a
+process (one torch thread) that takes the claim over, refreshes its heartbeat and calls
+:func:`siac.run.train` on the run's spec, which resumes the run directory from its checkpoint where there
+is one. The worker records the result itself, so a worker outlives a killed driver and still records its
+run. Killed at any moment and started again, a bench resumes every unfinished run and never touches a
+finished one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import TextIO
+
+from siac.bench.grid import Grid, spec_from_json, spec_to_json
+from siac.bench.store import STATUSES, Store
+from siac.core.errors import UserError
+from siac.core.rundir import RunDirectory, RunStatus
+
+
+# -- the worker ---------------------------------------------------------------------------------------
+def _heartbeats(directory: Path, key: str, pid: int, every_s: float, stop: threading.Event) -> None:
+    store = Store(directory)
+    try:
+        while not stop.wait(every_s):
+            store.heartbeat(key, pid)
+    finally:
+        store.close()
+
+
+def work(directory: str, key: str, claimant: int, heartbeat_s: float, max_failures: int, log: str) -> None:
+    """Train the run ``key`` of the grid in ``directory`` (a worker process's target)."""
+    with open(log, "a") as handle:
+        os.dup2(handle.fileno(), 1)
+        os.dup2(handle.fileno(), 2)
+    import torch
+
+    from siac.run import train
+
+    torch.set_num_threads(1)
+    pid, store = os.getpid(), Store(Path(directory))
+    if not store.start(key, claimant, pid):
+        return
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeats, args=(Path(directory), key, pid, heartbeat_s, stop), daemon=True)
+    beat.start()
+    try:
+        spec = spec_from_json(store.row(key).spec)
+        record = RunDirectory(spec.out).load()
+        budget = (record.config or {}).get("total_steps")
+        started = time.monotonic()
+        if record.status is RunStatus.FINISHED and isinstance(budget, int) and budget >= spec.total_steps:
+            summary = record.summary  # finished before its result reached the store: nothing to redo
+        else:
+            print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} training {key} (pid {pid})", flush=True)
+            summary = train(spec)
+        store.finish(key, pid, summary, summary.get("wall_time_s", time.monotonic() - started))
+    except KeyboardInterrupt:
+        store.release(key, pid)
+        raise SystemExit(130) from None
+    except BaseException as exc:
+        import traceback
+
+        traceback.print_exc()
+        store.fail(key, pid, f"{type(exc).__name__}: {exc}".splitlines()[0][:500], max_failures)
+        raise SystemExit(1) from None
+    finally:
+        stop.set()
+        store.close()
+
+
+# -- the driver ---------------------------------------------------------------------------------------
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"
+
+
+def progress_line(store: Store, workers: int, stale_after_s: float) -> str:
+    rows = store.rows()
+    count = {s: sum(r.status == s for r in rows) for s in STATUSES}
+    running = count["claimed"] + count["running"]
+    stale = sum(r.stale(stale_after_s) for r in rows)
+    walls = [r.wall_time_s for r in rows if r.status == "finished" and r.wall_time_s]
+    left = count["pending"] + running
+    eta = (f"ETA {_duration(sum(walls) / len(walls) * left / max(1, workers))}" if walls and left
+           else "ETA n/a" if left else "done")
+    text = (f"grid: {count['finished']}/{len(rows)} done, {running} running, {count['failed']} failed, "
+            f"{count['pending']} pending")
+    return text + (f", {stale} stale" if stale else "") + f"; {eta}"
+
+
+def run_grid(grid: Grid, directory: Path, *, workers: int = 1, retries: int = 1, stale_after_s: float = 600.0,
+             heartbeat_s: float = 30.0, poll_s: float = 2.0, stream: TextIO = sys.stderr) -> int:
+    """Train ``grid`` in ``directory`` until every run has finished or failed; 0 if all finished, 1 if some
+    failed, 130 if interrupted.
+
+    Raises:
+        UserError: the grid is invalid or the directory holds another grid (before any run starts).
+    """
+    if workers < 1 or retries < 0 or heartbeat_s <= 0 or stale_after_s <= heartbeat_s:
+        raise UserError("--workers must be >= 1, --retries >= 0 and --stale-after above --heartbeat")
+    directory = Path(directory).resolve()
+    runs = grid.validate(directory)
+    with Store(directory, create=True) as store:
+        store.initialise(grid.definition_json(),
+                         [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec), str(r.spec.out)) for r in runs])
+        return _drive(store, directory, workers, retries + 1, stale_after_s, heartbeat_s, poll_s, stream)
+
+
+def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale_after_s: float,
+           heartbeat_s: float, poll_s: float, stream: TextIO) -> int:
+    context = multiprocessing.get_context("spawn")
+    os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the workers
+    logs = directory / "logs"
+    logs.mkdir(exist_ok=True)
+    active: dict[str, multiprocessing.process.BaseProcess] = {}
+    shown, shown_at = "", 0.0
+    try:
+        while True:
+            for key, process in list(active.items()):
+                if process.exitcode is not None:
+                    del active[key]
+                    if process.exitcode != 0:
+                        store.fail(key, process.pid, f"worker process exited with code {process.exitcode}",
+                                   max_failures)
+            while len(active) < workers:
+                row = store.claim(stale_after_s, max_failures)
+                if row is None:
+                    break
+                log = logs / f"{row.key.replace('/', '__')}.log"
+                process = context.Process(target=work, args=(str(directory), row.key, os.getpid(), heartbeat_s,
+                                                             max_failures, str(log)), daemon=False)
+                process.start()
+                active[row.key] = process
+            line = progress_line(store, workers, stale_after_s)
+            if line != shown or time.monotonic() - shown_at > 60:
+                print(line, file=stream, flush=True)
+                shown, shown_at = line, time.monotonic()
+            rows = store.rows()
+            if not active and all(r.status in ("finished", "failed") for r in rows):
+                break
+            time.sleep(poll_s)
+    except KeyboardInterrupt:
+        for process in active.values():
+            process.join(timeout=60)  # each worker saves its checkpoint and gives its claim back
+        print("\ninterrupted: run `siac bench` again to continue", file=stream)
+        return 130
+    failed = [r for r in store.rows() if r.status == "failed"]
+    for r in failed:
+        print(f"failed: {r.key} after {r.failures} attempt(s): {r.failure}", file=stream)
+    return 1 if failed else 0
+
+
+# -- status and adopt ---------------------------------------------------------------------------------
+def status_text(directory: Path, stale_after_s: float = 600.0) -> str:
+    with Store(directory) as store:
+        rows = store.rows()
+        lines = [f"grid {directory}: {progress_line(store, 1, stale_after_s).removeprefix('grid: ')}", ""]
+    header = f"{'arm':<20} {'env':<28} {'finished':>8} {'running':>8} {'pending':>8} {'failed':>7} {'stale':>6}"
+    lines.append(header)
+    groups: dict[tuple[str, str], list] = {}
+    for r in rows:
+        groups.setdefault((r.arm, r.env), []).append(r)
+    for (arm, env), members in groups.items():
+        n = {s: sum(r.status == s for r in members) for s in STATUSES}
+        stale = sum(r.stale(stale_after_s) for r in members)
+        lines.append(f"{arm:<20} {env:<28} {n['finished']:>8} {n['claimed'] + n['running']:>8} {n['pending']:>8} "
+                     f"{n['failed']:>7} {stale:>6}")
+    now = time.time()
+    for r in rows:
+        if r.stale(stale_after_s, now):
+            age = "never" if r.heartbeat is None else f"{now - r.heartbeat:.0f}s ago"
+            lines.append(f"stale claim: {r.key} ({r.status}) by pid {r.pid} on {r.host}, last heartbeat {age}")
+    for r in rows:
+        if r.failure:
+            lines.append(f"{'failed' if r.status == 'failed' else 'crashed'}: {r.key} ({r.failures} failure(s)): "
+                         f"{r.failure}")
+    return "\n".join(lines)
+
+
+def _normalised(value):
+    import yaml
+
+    return yaml.safe_load(yaml.safe_dump(value))
+
+
+def protocol_mismatch(spec, config: dict) -> str | None:
+    """The first protocol field in which a run directory's config.yaml differs from ``spec``, as 'field:
+    theirs != ours', or None where it matches (a larger total_steps matches)."""
+    from siac.core.envs import resolve_task
+
+    task = resolve_task(spec.env, spec.target, spec.eval_episodes)
+    expected = {"algo": spec.algo, "env_id": task.name, "seed": spec.seed, "eval_every": spec.eval_every,
+                "eval_episodes": task.eval_episodes, "target_return": task.target_return}
+    for field, ours in expected.items():
+        if config.get(field) != ours:
+            return f"{field}: {config.get(field)!r} != {ours!r}"
+    budget = config.get("total_steps")
+    if not isinstance(budget, int) or budget < spec.total_steps:
+        return f"total_steps: {budget!r} < {spec.total_steps!r}"
+    algo_config = spec.config()
+    theirs = config.get(spec.algo) or {}
+    ours = _normalised(algo_config.to_dict())
+    if "given" in theirs:  # Stable-Baselines3's configurations record their preset and the values given
+        ours = {"preset": algo_config.base, "given": _normalised(algo_config.given())}
+    for name, value in ours.items():
+        if theirs.get(name) != value:
+            return f"{spec.algo}.{name}: {theirs.get(name)!r} != {value!r}"
+    return None
+
+
+def adopt(directory: Path, run_dirs: list[Path], stream: TextIO = sys.stdout) -> int:
+    """Take existing run directories into the grid where every protocol field matches one of its runs;
+    0 if all were adopted, 2 if some were refused (each refusal says why)."""
+    import dataclasses
+
+    directory = Path(directory).resolve()
+    refused = 0
+    with Store(directory) as store:
+        rows = store.rows()
+        for path in run_dirs:
+            path = Path(path).resolve()
+            record = RunDirectory(path).load()
+            if record.config is None:
+                print(f"refused {path}: no config.yaml (not a run directory)", file=stream)
+                refused += 1
+                continue
+            mismatches = []
+            chosen = None
+            for row in rows:
+                spec = spec_from_json(row.spec)
+                if record.config.get("seed") != spec.seed or record.config.get("algo") != spec.algo:
+                    continue
+                why = protocol_mismatch(spec, record.config)
+                if why is None:
+                    chosen = (row, spec)
+                    break
+                mismatches.append(f"{row.key}: {why}")
+            if chosen is None:
+                reason = "; ".join(mismatches) if mismatches else (
+                    f"no run of the grid has algo {record.config.get('algo')!r} and seed {record.config.get('seed')!r}")
+                print(f"refused {path}: {reason}", file=stream)
+                refused += 1
+                continue
+            row, spec = chosen
+            finished = record.status is RunStatus.FINISHED
+            if row.status == "finished":
+                print(f"refused {path}: {row.key} has finished already (in {row.run_dir})", file=stream)
+                refused += 1
+            elif row.status in ("claimed", "running") and not row.stale(float("inf")):
+                print(f"refused {path}: {row.key} is being trained (pid {row.pid} on {row.host})", file=stream)
+                refused += 1
+            elif not finished and record.config.get("total_steps") != spec.total_steps:
+                print(f"refused {path}: unfinished at a budget of {record.config.get('total_steps')}, not the "
+                      f"grid's {spec.total_steps}", file=stream)
+                refused += 1
+            else:
+                spec = dataclasses.replace(spec, out=path)
+                store.adopt(row.key, str(path), spec_to_json(spec), record.summary if finished else None)
+                print(f"adopted {path} as {row.key} ({'finished' if finished else 'to resume'})", file=stream)
+    return 2 if refused else 0
+
+
+# -- command line -------------------------------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="siac bench", description="Train a grid of algorithms x tasks x seeds under one evaluation protocol "
+        "(resumable); `siac bench status DIR`, `siac bench adopt DIR RUN_DIR...`.")
+    parser.add_argument("--grid", type=Path, help="YAML grid file (arms with presets and overrides)")
+    parser.add_argument("--algos", help="comma-separated algorithms, one arm each with its default preset")
+    parser.add_argument("--envs", help="comma-separated environment ids")
+    parser.add_argument("--seeds", help="seeds, e.g. 0-4 or 0,3,5")
+    parser.add_argument("--total-steps", type=int, help="environment samplings per run")
+    parser.add_argument("--eval-every", type=int)
+    parser.add_argument("--eval-episodes", type=int)
+    parser.add_argument("--target", type=float)
+    parser.add_argument("--checkpoint-every", type=int)
+    parser.add_argument("--out", type=Path, required=True, help="grid directory (DIR/grid.sqlite, DIR/runs/...)")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (one torch thread each)")
+    parser.add_argument("--retries", type=int, default=1, help="retries of a crashed run before it is failed")
+    parser.add_argument("--stale-after", type=float, default=600.0, help="seconds without heartbeat for a stale claim")
+    parser.add_argument("--heartbeat", type=float, default=30.0, help="seconds between a worker's heartbeats")
+    return parser
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, like the other errors
+        raise UserError(f"{self.prog}: {message}")
+
+
+def main(argv: list[str]) -> int:
+    if argv and argv[0] == "status":
+        if len(argv) != 2:
+            raise UserError("usage: siac bench status DIR")
+        print(status_text(Path(argv[1])))
+        return 0
+    if argv and argv[0] == "adopt":
+        if len(argv) < 3:
+            raise UserError("usage: siac bench adopt DIR RUN_DIR [RUN_DIR ...]")
+        return adopt(Path(argv[1]), [Path(p) for p in argv[2:]])
+    parser = _parser()
+    parser.__class__ = _Parser
+    args = parser.parse_args(argv)
+    protocol = {"eval_every": args.eval_every, "eval_episodes": args.eval_episodes, "target": args.target,
+                "checkpoint_every": args.checkpoint_every}
+    if args.grid is not None:
+        if args.algos:
+            raise UserError("give the arms either with --algos or in --grid, not both")
+        grid = Grid.from_yaml(args.grid, envs=args.envs, seeds=args.seeds, total_steps=args.total_steps, **protocol)
+    else:
+        missing = [o for o, v in (("--algos", args.algos), ("--envs", args.envs), ("--seeds", args.seeds),
+                                  ("--total-steps", args.total_steps)) if v is None]
+        if missing:
+            raise UserError(f"siac bench needs {', '.join(missing)} (or --grid FILE)")
+        grid = Grid.from_options(args.algos, args.envs, args.seeds, args.total_steps,
+                                 **{k: v for k, v in protocol.items() if v is not None})
+    return run_grid(grid, args.out, workers=args.workers, retries=args.retries, stale_after_s=args.stale_after,
+                    heartbeat_s=args.heartbeat)
+
+
+__all__ = ["main", "run_grid", "work", "status_text", "adopt", "protocol_mismatch", "progress_line"]
