@@ -1,0 +1,85 @@
+"""siac bench's grid: expansion from the command line and from YAML, and validation before any run starts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from siac.bench.grid import Grid, spec_from_json, spec_to_json
+from siac.bench.store import Store
+from siac.cli import main
+
+
+def test_cli_grid_expands_to_one_spec_per_arm_env_seed(tmp_path):
+    grid = Grid.from_options("siac,ppo", "Pendulum-v1,MountainCarContinuous-v0", "0-2", 5000, eval_every=500)
+    runs = grid.validate(tmp_path)
+    assert len(runs) == 2 * 2 * 3
+    assert [r.key for r in runs[:4]] == ["siac/Pendulum-v1/seed0", "siac/Pendulum-v1/seed1", "siac/Pendulum-v1/seed2",
+                                         "siac/MountainCarContinuous-v0/seed0"]
+    first = runs[0].spec
+    assert (first.algo, first.preset, first.env, first.seed, first.total_steps, first.eval_every) == (
+        "siac", "l5", "Pendulum-v1", 0, 5000, 500)
+    assert first.out == tmp_path / "runs" / "siac" / "Pendulum-v1" / "seed0"
+    assert first.threads == 1 and first.progress is False
+    assert runs[-1].spec.algo == "ppo" and runs[-1].spec.preset == "ppo-b"
+    assert spec_from_json(spec_to_json(first)) == first
+
+
+def test_yaml_grid_with_presets_overrides_and_names(tmp_path):
+    path = tmp_path / "grid.yaml"
+    path.write_text("envs: [Pendulum-v1]\nseeds: [3, 5]\ntotal_steps: 4000\neval_episodes: 7\narms:\n"
+                    "  - {algo: siac, preset: l5-no-mixed, overrides: {width: 16}}\n"
+                    "  - {algo: ppo, preset: ppo-a, name: ppo-small, overrides: {hidden_sizes: [32, 32]}}\n")
+    grid = Grid.from_yaml(path)
+    runs = grid.validate(tmp_path / "g")
+    assert [r.key for r in runs] == ["siac/Pendulum-v1/seed3", "siac/Pendulum-v1/seed5",
+                                     "ppo-small/Pendulum-v1/seed3", "ppo-small/Pendulum-v1/seed5"]
+    assert runs[0].spec.overrides == (("width", 16),) and runs[0].spec.config().width == 16
+    assert runs[2].spec.config().hidden_sizes == (32, 32) and runs[2].spec.preset == "ppo-a"
+    assert runs[2].spec.out == tmp_path / "g" / "runs" / "ppo-small" / "Pendulum-v1" / "seed3"
+    assert all(r.spec.eval_episodes == 7 for r in runs)
+    # the command line's values replace the file's
+    assert Grid.from_yaml(path, seeds="0-3", total_steps=None).seeds == (0, 1, 2, 3)
+    rebuilt = spec_from_json(spec_to_json(runs[2].spec))
+    assert rebuilt == runs[2].spec and hash(rebuilt) == hash(runs[2].spec)
+
+
+BASE = ["bench", "--envs", "Pendulum-v1", "--seeds", "0-1", "--total-steps", "5000"]
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--algos", "siac,nope"], "unknown algorithm 'nope'"),
+    (["--algos", "siac", "--envs", "NoSuchEnv-v9"], "task 'NoSuchEnv-v9'"),
+    (["--algos", "siac", "--seeds", "3-1"], "--seeds '3-1'"),
+    (["--algos", "siac", "--seeds", "a"], "--seeds 'a'"),
+    (["--algos", "siac", "--total-steps", "500"], "below its warm-up of 1024"),
+    (["--algos", "siac", "--workers", "0"], "--workers must be >= 1"),
+])
+def test_bad_input_is_one_line_and_exit_2_before_any_run(tmp_path, capsys, argv, message):
+    out = tmp_path / "grid"
+    # later options replace earlier ones, so argv's --envs/--seeds/--total-steps win over BASE's
+    assert main([*BASE, *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    assert not (out / "runs").exists()
+
+
+def test_unknown_preset_and_hyperparameter_in_a_grid_file(tmp_path, capsys):
+    path = tmp_path / "grid.yaml"
+    path.write_text("envs: [Pendulum-v1]\nseeds: 0\ntotal_steps: 5000\narms: [{algo: siac, preset: l9}]\n")
+    assert main(["bench", "--grid", str(path), "--out", str(tmp_path / "g")]) == 2
+    assert "unknown preset 'l9'" in capsys.readouterr().err
+    path.write_text("envs: [Pendulum-v1]\nseeds: 0\ntotal_steps: 5000\narms: [{algo: siac, overrides: {wdth: 3}}]\n")
+    assert main(["bench", "--grid", str(path), "--out", str(tmp_path / "g")]) == 2
+    assert "unknown siac hyperparameter(s): wdth" in capsys.readouterr().err
+
+
+def test_a_directory_holding_another_grid_is_refused(tmp_path, capsys):
+    out = tmp_path / "grid"
+    grid = Grid.from_options("siac", "Pendulum-v1", "0-1", 5000)
+    with Store(out, create=True) as store:
+        store.initialise(grid.definition_json(), [])
+    assert main([*BASE, "--algos", "siac", "--total-steps", "6000", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "holds a different grid (differs in: total_steps)" in err and not Path(out / "runs").exists()
