@@ -100,7 +100,7 @@ def progress_line(store: Store, workers: int, stale_after_s: float) -> str:
 
 
 def run_grid(grid: Grid, directory: Path, *, workers: int = 1, retries: int = 1, stale_after_s: float = 600.0,
-             heartbeat_s: float = 30.0, poll_s: float = 2.0, stream: TextIO = sys.stderr) -> int:
+             heartbeat_s: float = 30.0, poll_s: float = 2.0, stream: TextIO | None = None) -> int:
     """Train ``grid`` in ``directory`` until every run has finished or failed; 0 if all finished, 1 if some
     failed, 130 if interrupted.
 
@@ -109,6 +109,7 @@ def run_grid(grid: Grid, directory: Path, *, workers: int = 1, retries: int = 1,
     """
     if workers < 1 or retries < 0 or heartbeat_s <= 0 or stale_after_s <= heartbeat_s:
         raise UserError("--workers must be >= 1, --retries >= 0 and --stale-after above --heartbeat")
+    stream = sys.stderr if stream is None else stream
     directory = Path(directory).resolve()
     runs = grid.validate(directory)
     with Store(directory, create=True) as store:
@@ -219,11 +220,12 @@ def protocol_mismatch(spec, config: dict) -> str | None:
     return None
 
 
-def adopt(directory: Path, run_dirs: list[Path], stream: TextIO = sys.stdout) -> int:
+def adopt(directory: Path, run_dirs: list[Path], stream: TextIO | None = None) -> int:
     """Take existing run directories into the grid where every protocol field matches one of its runs;
     0 if all were adopted, 2 if some were refused (each refusal says why)."""
     import dataclasses
 
+    stream = sys.stdout if stream is None else stream
     directory = Path(directory).resolve()
     refused = 0
     with Store(directory) as store:

@@ -1,0 +1,164 @@
+"""siac bench training tiny grids: to completion, killed and resumed, two benches at once, a crashing run,
+adopt."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from siac.bench.grid import Grid
+from siac.bench.runner import adopt, run_grid, status_text
+from siac.bench.store import Store
+from siac.core.rundir import RunDirectory
+
+REPO = Path(__file__).resolve().parents[2]
+GRID = """envs: [Pendulum-v1]
+seeds: 0-1
+total_steps: {steps}
+eval_every: 100
+eval_episodes: 1
+checkpoint_every: 100
+arms:
+  - {{algo: siac, preset: l5-no-mixed, name: siac-tiny, overrides: {{width: 16, warmup_steps: 64, round_steps: 50,
+      iterations: 5, batch_size: 16, buffer_size: 1024}}}}
+  - {{algo: ppo, name: ppo-tiny, overrides: {{hidden_sizes: [16], rollout_steps: 100, batch_size: 50, epochs: 1}}}}
+"""
+FAST = ["--heartbeat", "1", "--stale-after", "20"]
+
+
+def _grid_file(tmp_path: Path, steps: int) -> Path:
+    path = tmp_path / f"grid{steps}.yaml"
+    path.write_text(GRID.format(steps=steps))
+    return path
+
+
+def _bench(*args: str, **kwargs) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    return subprocess.Popen([sys.executable, "-m", "siac.cli", "bench", *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **kwargs)
+
+
+def _hashes(path: Path) -> dict[str, tuple[str, int]]:
+    return {str(p.relative_to(path)): (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns)
+            for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def finished_grid(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("grid")
+    grid = Grid.from_yaml(_grid_file(tmp, 300))
+    assert run_grid(grid, tmp / "g", workers=2, heartbeat_s=1, stale_after_s=20, poll_s=0.5) == 0
+    return grid, tmp / "g"
+
+
+def test_a_tiny_grid_trains_to_completion_and_is_not_redone(finished_grid):
+    grid, directory = finished_grid
+    with Store(directory) as store:
+        rows = store.rows()
+    assert [r.status for r in rows] == ["finished"] * 4 and all(r.attempts == 1 for r in rows)
+    for r in rows:
+        record = RunDirectory(r.run_dir).load()
+        assert record.status.value == "finished" and record.summary == r.summary
+        assert record.config["total_steps"] == 300 and record.config["eval_every"] == 100
+    before = _hashes(directory / "runs")
+    assert run_grid(grid, directory, workers=2, heartbeat_s=1, stale_after_s=20, poll_s=0.5) == 0
+    assert _hashes(directory / "runs") == before
+    table = status_text(directory)
+    assert "siac-tiny            Pendulum-v1                         2        0        0       0" in table
+
+
+def test_adopt_takes_a_matching_run_and_names_the_field_of_a_mismatching_one(finished_grid, tmp_path, capsys):
+    grid, directory = finished_grid
+    run = directory / "runs" / "siac-tiny" / "Pendulum-v1" / "seed1"
+    other = tmp_path / "other"
+    with Store(other, create=True) as store:
+        runs = grid.validate(other)
+        from siac.bench.grid import spec_to_json
+
+        store.initialise(grid.definition_json(), [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec),
+                                                   str(r.spec.out)) for r in runs])
+    assert adopt(other, [run]) == 0
+    assert "as siac-tiny/Pendulum-v1/seed1 (finished)" in capsys.readouterr().out
+    with Store(other) as store:
+        row = store.row("siac-tiny/Pendulum-v1/seed1")
+        assert (row.status, row.run_dir) == ("finished", str(run))
+    mismatching = tmp_path / "mismatch"
+    path = _grid_file(tmp_path, 300)
+    path.write_text(path.read_text().replace("eval_every: 100", "eval_every: 50"))
+    grid50 = Grid.from_yaml(path)
+    with Store(mismatching, create=True) as store:
+        store.initialise(grid50.definition_json(), [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec),
+                                                     str(r.spec.out)) for r in grid50.validate(mismatching)])
+    assert adopt(mismatching, [run]) == 2
+    assert "refused" in (text := capsys.readouterr().out) and "eval_every: 100 != 50" in text
+
+
+def test_killed_mid_grid_resumes_unfinished_runs_from_checkpoints(tmp_path):
+    grid_file, directory = _grid_file(tmp_path, 1200), tmp_path / "g"
+    bench = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST,
+                   start_new_session=True)
+    deadline = time.monotonic() + 240
+    # kill the bench and its workers at once when one run has finished and another has checkpointed mid-run
+    while time.monotonic() < deadline:
+        time.sleep(0.3)
+        if not (directory / "grid.sqlite").exists():
+            continue
+        with Store(directory) as store:
+            rows = store.rows()
+        done = [r for r in rows if r.status == "finished"]
+        mid = [r for r in rows if r.status == "running" and RunDirectory(r.run_dir).checkpoint_path.exists()]
+        if done and mid:
+            break
+    else:
+        pytest.fail("the grid never had a finished run beside one in progress")
+    os.killpg(bench.pid, signal.SIGKILL)
+    bench.wait()
+    finished = {r.key: _hashes(Path(r.run_dir)) for r in done}
+    evaluations = {r.key: RunDirectory(r.run_dir).read_evaluations().rows() for r in mid}
+    rerun = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST)
+    output, _ = rerun.communicate(timeout=400)
+    assert rerun.returncode == 0, output
+    with Store(directory) as store:
+        rows = {r.key: r for r in store.rows()}
+    assert all(r.status == "finished" for r in rows.values())
+    for key, hashes in finished.items():
+        assert _hashes(Path(rows[key].run_dir)) == hashes  # untouched
+        assert rows[key].attempts == 1
+    for key, before in evaluations.items():
+        after = RunDirectory(rows[key].run_dir).read_evaluations().rows()
+        assert len(after) == 12
+        # evaluations up to the checkpoint are kept as logged (wall times included): resumed, not restarted
+        assert before and after[:len(before) - 1] == before[:-1] or after[:len(before)] == before
+
+
+def test_two_benches_on_one_directory_train_each_run_once(tmp_path):
+    grid_file, directory = _grid_file(tmp_path, 300), tmp_path / "g"
+    benches = [_bench("--grid", str(grid_file), "--out", str(directory), *FAST) for _ in range(2)]
+    outputs = [b.communicate(timeout=400)[0] for b in benches]
+    assert [b.returncode for b in benches] == [0, 0], outputs
+    with Store(directory) as store:
+        rows = store.rows()
+    assert len(rows) == 4 and all(r.status == "finished" and r.attempts == 1 for r in rows)
+    logs = sorted((directory / "logs").iterdir())
+    assert len(logs) == 4 and all(p.read_text().count(" (pid ") == 1 for p in logs)
+
+
+def test_a_crashing_run_is_retried_then_reported_failed(tmp_path, capsys):
+    grid = Grid.from_dict({"arms": [{"algo": "ppo", "overrides": {"hidden_sizes": [16], "rollout_steps": 100,
+                                                                  "batch_size": 50}}],
+                           "envs": ["tests.bench._crash_env:CrashingPendulum-v0"], "seeds": "0",
+                           "total_steps": 200, "eval_every": 100, "eval_episodes": 1})
+    assert run_grid(grid, tmp_path / "g", retries=1, heartbeat_s=1, stale_after_s=20, poll_s=0.3) == 1
+    with Store(tmp_path / "g") as store:
+        (row,) = store.rows()
+    assert (row.status, row.failures, row.attempts, row.summary) == ("failed", 2, 2, None)
+    assert "this environment always crashes" in row.failure
+    assert "failed: ppo/tests.bench._crash_env:CrashingPendulum-v0/seed0" in capsys.readouterr().err
+    assert "1 failed" in status_text(tmp_path / "g")
