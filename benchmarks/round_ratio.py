@@ -1,11 +1,12 @@
 """Is a training round of this checkout as fast as one of an earlier commit? Both run in this one process.
 
-    python benchmarks/round_ratio.py --before 3747c4d --repetitions 10 [--json out.json]
+    python benchmarks/round_ratio.py --before 3747c4d --repetitions 10 [--round-steps 500] [--json out.json]
 
 The earlier commit's ``siac`` package is extracted with ``git archive`` into a temporary directory as
 ``siac_before`` (its absolute imports renamed), so that both versions train side by side: the same task
-(LunarLanderContinuous), configuration (``l5-no-mixed`` with a fixed N = 128 and T = K = 500), seed and one
-torch thread. After an untimed warm-up and round each, the two agents train one round at a time in
+(LunarLanderContinuous), configuration (``l5-no-mixed`` with a fixed N = 128 and T = K = 500, or
+``--round-steps``), seed and one torch thread; shorter rounds alternate more often, which matters on a
+machine whose load changes. After an untimed warm-up and round each, the two agents train one round at a time in
 alternation, and each round is timed from the start of ``learn`` to the end of its update phase (the
 evaluation that ``learn`` ends with is left out). The ratio is the earlier commit's median round time over
 this checkout's: at least 1 means this checkout is not slower. Not a test: it asserts nothing.
@@ -74,8 +75,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--before", required=True, help="the earlier commit")
     parser.add_argument("--repetitions", type=int, default=10)
+    parser.add_argument("--round-steps", type=int, default=SETTINGS["round_steps"], help="T = K of a round")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
+    SETTINGS.update(round_steps=args.round_steps, iterations=args.round_steps)
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         before_pkg = import_before(args.before, Path(tmp))
