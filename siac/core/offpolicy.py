@@ -101,6 +101,30 @@ class GroupActor(Protocol):
         ...
 
 
+class StackedActor:
+    """A :class:`GroupActor` for learners whose exploration is a function of their parameters: several seeds'
+    actions by one vectorised call of ``explore_fn(params, obs, noise)`` over the parameters ``params_of``
+    gives each learner, stacked (``compile=True`` removes most of ``vmap``'s per-call overhead)."""
+
+    def __init__(self, explore_fn: Callable, params_of: Callable[[Any], dict[str, torch.Tensor]],
+                 compile: bool = False):
+        self.params_of = params_of
+        self.params: dict[str, torch.Tensor] = {}
+        self._explore = torch.func.vmap(explore_fn)
+        if compile:
+            self._explore = torch.compile(self._explore)
+
+    def stack(self, learners: list) -> StackedActor:
+        own = [self.params_of(learner) for learner in learners]
+        self.params = {k: torch.stack([p[k] for p in own]) for k in own[0]}
+        return self
+
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        obs_t = torch.as_tensor(obs, device=noise.device)[:, None]
+        return self._explore(self.params, obs_t, noise[:, None])[:, 0].cpu().numpy()
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     """The round structure. K and N are the defaults a :class:`RoundHooks` may change each round."""

@@ -23,7 +23,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numpy as np
 import torch
 from torch.func import grad
 
@@ -31,6 +30,7 @@ from siac.algos.offpolicy_baselines.common import stack_states, unstack_into
 from siac.algos.offpolicy_baselines.td3 import clipped_double_q_target, smoothed_target_action
 from siac.algos.siac.losses import critic_loss, reliability, reliability_update
 from siac.algos.siac.networks import IntegratedNetwork, call_with_params
+from siac.core.offpolicy import StackedActor
 from siac.core.optim import AdamState, adam_step_
 from siac.core.types import Batch
 
@@ -226,8 +226,10 @@ class IACLearner:
     def group(self, learners: list[IACLearner]) -> IACLearnerGroup:
         return IACLearnerGroup(learners)
 
-    def group_actor(self) -> StackedDeterministicPolicy:
-        return StackedDeterministicPolicy(self.net, self.exploration_noise, compile=self.compile)
+    def group_actor(self) -> StackedActor:
+        net, sigma = self.net, self.exploration_noise
+        return StackedActor(lambda p, o, n: explore_with(net, p, o, n, sigma), lambda learner: learner.state.params,
+                            compile=self.compile)
 
     def state_dict(self) -> dict:
         return {"net": self.net.state_dict(), "target_net": self.target_net.state_dict(),
@@ -261,23 +263,3 @@ class IACLearnerGroup:
 
     def close(self) -> None:
         unstack_into(self.stacked, [learner.state for learner in self.learners])
-
-
-class StackedDeterministicPolicy:
-    """Several seeds' exploration actions by one vectorised call."""
-
-    def __init__(self, net: DeterministicIntegratedNetwork, sigma: float, compile: bool = False):
-        self.params: Params = {}
-        self._explore = torch.func.vmap(lambda p, o, n: explore_with(net, p, o, n, sigma))
-        if compile:
-            self._explore = torch.compile(self._explore)
-
-    def stack(self, learners: list[IACLearner]) -> StackedDeterministicPolicy:
-        names = learners[0].state.params
-        self.params = {k: torch.stack([learner.state.params[k] for learner in learners]) for k in names}
-        return self
-
-    @torch.no_grad()
-    def explore(self, obs: np.ndarray, noise: torch.Tensor) -> np.ndarray:
-        obs_t = torch.as_tensor(obs, device=noise.device)[:, None]
-        return self._explore(self.params, obs_t, noise[:, None])[:, 0].cpu().numpy()

@@ -84,7 +84,7 @@ class TwinQ(nn.Module):
         return q1 if first_only else (q1, self.q2(x).squeeze(-1))
 
 
-def evaluate(module: nn.Module, params: Params, *args, **kwargs):
+def forward_with_params(module: nn.Module, params: Params, *args, **kwargs):
     """``module(*args)`` computed with ``params`` in place of its own parameters (no tied weights here)."""
     return functional_call(module, params, args, kwargs, tie_weights=False)
 
@@ -182,27 +182,6 @@ def adam_from_state_dict(saved: dict, like: AdamState, device: torch.device) -> 
     optimizer.exp_avg = [t.to(device) for t in optimizer.exp_avg]
     optimizer.exp_avg_sq = [t.to(device) for t in optimizer.exp_avg_sq]
     return optimizer
-
-
-class StackedActor:
-    """Several seeds' exploration actions by one vectorised call of ``explore_fn(params, obs, noise)``."""
-
-    def __init__(self, explore_fn: Callable, params_of: Callable[[Any], Params], compile: bool = False):
-        self.params_of = params_of
-        self.params: Params = {}
-        self._explore = torch.func.vmap(explore_fn)
-        if compile:
-            self._explore = torch.compile(self._explore)
-
-    def stack(self, learners: list) -> StackedActor:
-        own = [self.params_of(learner) for learner in learners]
-        self.params = {k: torch.stack([p[k] for p in own]) for k in own[0]}
-        return self
-
-    @torch.no_grad()
-    def explore(self, obs: np.ndarray, noise: torch.Tensor) -> np.ndarray:
-        obs_t = torch.as_tensor(obs, device=noise.device)[:, None]
-        return self._explore(self.params, obs_t, noise[:, None])[:, 0].cpu().numpy()
 
 
 # -- configuration ---------------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from torch.func import grad
 
 from siac.core.configs import raise_first_failure
 from siac.core.distributions import tanh_gaussian_sample
+from siac.core.offpolicy import StackedActor
 from siac.core.optim import AdamState
 from siac.core.types import Batch
 
@@ -36,13 +37,12 @@ from .common import (
     BaselineConfig,
     Params,
     SquashedGaussianActor,
-    StackedActor,
     TwinQ,
     adam_from_state_dict,
     adam_on,
     compile_gradients,
     detached_params,
-    evaluate,
+    forward_with_params,
     frozen_copy,
     make_preset,
     polyak_,
@@ -177,12 +177,13 @@ def critic_gradients(actor: SquashedGaussianActor, critic: TwinQ, actor_params: 
     """Steps 1-2: the soft target from the online actor and the target critics, then dJ_Q/dtheta."""
     alpha = log_alpha.exp().detach()
     with torch.no_grad():
-        next_action, next_log_prob = tanh_gaussian_sample(*evaluate(actor, actor_params, batch.next_obs), noise_next)
-        next_q1, next_q2 = evaluate(critic, critic_target_params, batch.next_obs, next_action)
+        next_mean, next_log_std = forward_with_params(actor, actor_params, batch.next_obs)
+        next_action, next_log_prob = tanh_gaussian_sample(next_mean, next_log_std, noise_next)
+        next_q1, next_q2 = forward_with_params(critic, critic_target_params, batch.next_obs, next_action)
         target = soft_q_target(batch.reward, batch.terminated, next_q1, next_q2, next_log_prob, alpha, hp.gamma)
 
     def loss(params: Params) -> tuple[torch.Tensor, CriticTerms]:
-        q1, q2 = evaluate(critic, params, batch.obs, batch.action)
+        q1, q2 = forward_with_params(critic, params, batch.obs, batch.action)
         value = twin_critic_loss(q1, q2, target)
         return value, CriticTerms(value.detach(), q1.detach().mean())
 
@@ -197,8 +198,8 @@ def actor_gradients(actor: SquashedGaussianActor, critic: TwinQ, actor_params: P
     alpha = log_alpha.exp().detach()
 
     def loss(params: Params, log_alpha: torch.Tensor) -> tuple[torch.Tensor, ActorTerms]:
-        action, log_prob = tanh_gaussian_sample(*evaluate(actor, params, batch.obs), noise_pi)
-        q1, q2 = evaluate(critic, critic_params, batch.obs, action)
+        action, log_prob = tanh_gaussian_sample(*forward_with_params(actor, params, batch.obs), noise_pi)
+        q1, q2 = forward_with_params(critic, critic_params, batch.obs, action)
         actor_value = policy_loss(q1, q2, log_prob, alpha)
         alpha_value = temperature_loss(log_alpha, log_prob.detach(), hp.target_entropy)
         # The sum's gradient is each loss's own: J_pi sees alpha as a constant, J(alpha) a detached log pi.
@@ -237,7 +238,7 @@ def sac_update(actor: SquashedGaussianActor, critic: TwinQ, state: SACState, bat
 def explore_with(actor: SquashedGaussianActor, params: Params, obs: torch.Tensor,
                  noise: torch.Tensor) -> torch.Tensor:
     """a = tanh(mu(s) + sigma(s) eps), in [-1, 1]."""
-    return tanh_gaussian_sample(*evaluate(actor, params, obs), noise)[0]
+    return tanh_gaussian_sample(*forward_with_params(actor, params, obs), noise)[0]
 
 
 class SACLearner:

@@ -25,6 +25,7 @@ import torch
 from torch.func import grad
 
 from siac.core.configs import raise_first_failure
+from siac.core.offpolicy import StackedActor
 from siac.core.optim import AdamState
 from siac.core.types import Batch
 
@@ -34,13 +35,12 @@ from .common import (
     BaselineConfig,
     DeterministicActor,
     Params,
-    StackedActor,
     TwinQ,
     adam_from_state_dict,
     adam_on,
     compile_gradients,
     detached_params,
-    evaluate,
+    forward_with_params,
     frozen_copy,
     make_preset,
     polyak_,
@@ -154,13 +154,13 @@ def critic_gradients(actor: DeterministicActor, critic: TwinQ, actor_target_para
                      hp: TD3Hyper) -> tuple[Params, tuple[torch.Tensor, torch.Tensor]]:
     """Steps 1-3: the smoothed clipped double-Q target from the target networks, then the critics' gradients."""
     with torch.no_grad():
-        next_action = smoothed_target_action(evaluate(actor, actor_target_params, batch.next_obs), noise,
+        next_action = smoothed_target_action(forward_with_params(actor, actor_target_params, batch.next_obs), noise,
                                              hp.policy_noise, hp.noise_clip)
-        next_q1, next_q2 = evaluate(critic, critic_target_params, batch.next_obs, next_action)
+        next_q1, next_q2 = forward_with_params(critic, critic_target_params, batch.next_obs, next_action)
         target = clipped_double_q_target(batch.reward, batch.terminated, next_q1, next_q2, hp.gamma)
 
     def loss(params: Params):
-        q1, q2 = evaluate(critic, params, batch.obs, batch.action)
+        q1, q2 = forward_with_params(critic, params, batch.obs, batch.action)
         value = twin_critic_loss(q1, q2, target)
         return value, (value.detach(), q1.detach().mean())
 
@@ -172,8 +172,9 @@ def actor_gradients(actor: DeterministicActor, critic: TwinQ, actor_params: Para
     """Step 4: the actor's gradient of -E[Q_1(s, mu(s))], the critic's parameters held fixed."""
 
     def loss(params: Params):
-        value = deterministic_policy_loss(evaluate(critic, critic_params, batch.obs, evaluate(actor, params, batch.obs),
-                                                   first_only=True))
+        action = forward_with_params(actor, params, batch.obs)
+        value = deterministic_policy_loss(forward_with_params(critic, critic_params, batch.obs, action,
+                                                              first_only=True))
         return value, value.detach()
 
     return grad(loss, has_aux=True)(actor_params)
@@ -208,7 +209,7 @@ def td3_update(actor: DeterministicActor, critic: TwinQ, state: TD3State, batch:
 def explore_with(actor: DeterministicActor, params: Params, obs: torch.Tensor, noise: torch.Tensor,
                  sigma: float) -> torch.Tensor:
     """a = clip(mu(s) + sigma eps, -1, 1)."""
-    return (evaluate(actor, params, obs) + sigma * noise).clamp(-1.0, 1.0)
+    return (forward_with_params(actor, params, obs) + sigma * noise).clamp(-1.0, 1.0)
 
 
 class TD3Learner:

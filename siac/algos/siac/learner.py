@@ -15,11 +15,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
-import numpy as np
 import torch
 from torch.func import grad
 
 from siac.core.distributions import tanh_gaussian_sample
+from siac.core.offpolicy import StackedActor
 from siac.core.optim import AdamState, adam_step_
 from siac.core.types import Batch
 
@@ -427,29 +427,10 @@ class SIACLearnerGroup:
         unstack_into(self.stacked, [learner.state for learner in self.learners])
 
 
-class StackedPolicy:
-    """The stochastic policies of several seeds, evaluated for one observation each by one vectorised call.
-
-    :meth:`stack` takes the seeds' current parameters (again after each update phase); ``compile=True`` wraps
-    the vectorised forward pass in ``torch.compile``, which removes most of ``vmap``'s per-call overhead.
-    """
+class StackedPolicy(StackedActor):
+    """The stochastic policies of several seeds, evaluated for one observation each by one vectorised call:
+    seed i's row is tanh(mean + std * noise_i) of its own policy for its own observation."""
 
     def __init__(self, net: IntegratedNetwork, compile: bool = False):
-        self.net = net
-        self.params: Params = {}
-        self._policy = torch.func.vmap(lambda p, o: call_with_params(net, p, "policy", o))
-        if compile:
-            self._policy = torch.compile(self._policy)
-
-    def stack(self, learners: list[SIACLearner]) -> StackedPolicy:
-        names = learners[0].state.params
-        self.params = {k: torch.stack([learner.state.params[k] for learner in learners]) for k in names}
-        return self
-
-    @torch.no_grad()
-    def explore(self, obs: np.ndarray, noise: torch.Tensor) -> np.ndarray:
-        """Actions in [-1, 1], shape (S, act_dim), for observations (S, ...) and standard normal noise
-        (S, act_dim): seed i's row is what its own policy gives for its observation and noise."""
-        device = noise.device
-        mean, log_std = self._policy(self.params, torch.as_tensor(obs, device=device)[:, None])
-        return tanh_gaussian_sample(mean, log_std, noise[:, None])[0][:, 0].cpu().numpy()
+        super().__init__(lambda p, o, n: tanh_gaussian_sample(*call_with_params(net, p, "policy", o), n)[0],
+                         lambda learner: learner.state.params, compile=compile)
