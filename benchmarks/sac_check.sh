@@ -6,7 +6,14 @@
 # SB3's one after another. The criterion is fixed in docs/results.md ("Our SAC against Stable-Baselines3's").
 # Unfinished runs resume from their checkpoints; finished ones are only read. Needs the anchors extra.
 #
-#   bash benchmarks/sac_check.sh           (many core-hours on a 2-core machine: run it in the background)
+#   bash benchmarks/sac_check.sh                 both arms side by side, then the comparison
+#   bash benchmarks/sac_check.sh ours            our four seeds only (one process, batched)
+#   bash benchmarks/sac_check.sh sb3 [SEED ...]  SB3's seeds only, one after another (default 100-103)
+#   bash benchmarks/sac_check.sh compare         the comparison of finished runs only
+#
+# Cost, one thread each on a 2-core AMD EPYC machine with one other run beside it: our four seeds make about
+# 12 batched updates a second, so about 3.5 hours with the evaluations; run the parts in separate sittings
+# where one sitting is shorter (each resumes where it stopped).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
@@ -21,14 +28,23 @@ ours() {
     --out "$runs/ours" >> "$runs/ours.log" 2>&1
 }
 sb3() {
-  for seed in 100 101 102 103; do
+  local seeds=("$@")
+  [ "${#seeds[@]}" -gt 0 ] || seeds=(100 101 102 103)
+  for seed in "${seeds[@]}"; do
     OMP_NUM_THREADS=1 siac train --algo sb3-sac --preset zoo --seed "$seed" "${common[@]}" \
       --out "$runs/sb3/seed$seed" >> "$runs/sb3.log" 2>&1
   done
 }
-ours &
-sb3 &
-wait
-python -m siac.bench.compare --arm "our SAC (zoo)" "$runs"/ours/seed{100,101,102,103} \
-  --arm "SB3 SAC (zoo)" "$runs"/sb3/seed{100,101,102,103} --png "$runs/sac-check.png" \
-  --per-seed-png "$runs/sac-check-per-seed.png" --markdown "$runs/sac-check.md"
+compare() {
+  python -m siac.bench.compare --arm "our SAC (zoo)" "$runs"/ours/seed{100,101,102,103} \
+    --arm "SB3 SAC (zoo)" "$runs"/sb3/seed{100,101,102,103} --png "$runs/sac-check.png" \
+    --per-seed-png "$runs/sac-check-per-seed.png" --markdown "$runs/sac-check.md"
+}
+
+case "${1:-all}" in
+  all) ours & sb3 & wait; compare ;;
+  ours) ours ;;
+  sb3) shift; sb3 "$@" ;;
+  compare) compare ;;
+  *) echo "usage: bash benchmarks/sac_check.sh [ours | sb3 [SEED ...] | compare]" >&2; exit 2 ;;
+esac

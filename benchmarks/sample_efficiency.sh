@@ -7,6 +7,14 @@
 #
 #   bash benchmarks/sample_efficiency.sh ARM [ARM...]     (about 1.5 h per arm on one core)
 #   bash benchmarks/sample_efficiency.sh list
+#
+# The confirmation trains a committed candidate preset, and l5 beside it, on fresh development seeds
+# 104-107 to 150,000 samplings under the same protocol, into runs/sample-efficiency/confirm/<preset>/:
+#
+#   bash benchmarks/sample_efficiency.sh confirm PRESET [SEEDS]    (SEEDS: 104-107, or a part such as 104,105)
+#
+# A part of the seeds trains in its own process (the parts resume separately); the seeds of a preset must
+# be split the same way every time they are resumed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
@@ -38,6 +46,15 @@ if [ "${1:-list}" = list ]; then
   exit 0
 fi
 mkdir -p "$runs"
+if [ "$1" = confirm ]; then
+  [ "$#" -ge 2 ] || { echo "usage: bash benchmarks/sample_efficiency.sh confirm PRESET [SEEDS]" >&2; exit 2; }
+  preset=$2
+  part=${3:-104-107}
+  mkdir -p "$runs/confirm"
+  OMP_NUM_THREADS=1 siac train --env LunarLanderContinuous-v3 --preset "$preset" --total-steps "${TOTAL_STEPS:-150000}" \
+    --threads 1 --no-progress --seeds "$part" --out "$runs/confirm/$preset" >> "$runs/confirm/$preset-$part.log" 2>&1
+  exit 0
+fi
 for arm in "$@"; do
   read -r -a options <<< "$(arm_options "$arm")"
   preset=l5

@@ -1,4 +1,5 @@
 import math
+from pathlib import Path
 
 import pytest
 
@@ -36,6 +37,18 @@ def test_levels_are_cumulative():
     assert PRESETS["l5"]["batch_growth"] and not PRESETS["l4"]["batch_growth"]
     assert {k: v for k, v in PRESETS["l5-no-mixed"].items() if k != "mixed_exploration"} == {
         k: v for k, v in PRESETS["l5"].items() if k != "mixed_exploration"}
+
+
+def test_the_sac_like_candidate_is_l5_plus_the_screened_settings_and_nothing_else():
+    """The preset must be what the screen arm ``sac-like`` ran (l5 with three options), or the confirmation
+    would confirm something else."""
+    candidate = preset("l5-sac-like").validate()
+    paper = preset("l5").validate()
+    changed = {k for k in vars(paper) if getattr(candidate, k) != getattr(paper, k)}
+    assert changed == {"target_entropy", "polyak", "lr"}
+    assert (candidate.target_entropy, candidate.polyak, candidate.lr) == ("neg-dim", 0.01, 7.3e-4)
+    screen = Path(__file__).resolve().parents[2] / "benchmarks" / "sample_efficiency.sh"
+    assert 'sac-like) echo "--target-entropy neg-dim --polyak 0.01 --lr 0.00073"' in screen.read_text()
 
 
 @pytest.mark.parametrize("name", ["l1", "l2", "l3", "l4", "l5", "l5-no-mixed"])

@@ -227,9 +227,17 @@ _AUTHORS = dict(
 #: in it; Table III's 2^14 images would take 3.7 GiB). docs/paper-fidelity.md, rows X1-X2.
 PIXEL_OVERRIDES = dict(buffer_size=2**17, helper_buffer_size=2**10)
 
+#: The candidate chosen by the development-seed screen (docs/sample-efficiency.md): L5's levels with three
+#: of SAC's usual settings, SAC's entropy target -dim(a), a faster target network (eta = 0.01) and
+#: rl-baselines3-zoo's LunarLanderContinuous learning rate (zeta = 7.3e-4, the shared blocks at half of it as
+#: in L5). It is a candidate, not the paper: l5 keeps Table III.
+_SAC_LIKE = dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True,
+                 target_entropy="neg-dim", polyak=0.01, lr=7.3e-4)
+
 #: Table II, cumulative: L1 MLP internal network + adaptive objective; L2 DenseNet; L3 + mixed exploration;
 #: L4 + hard-swish; L5 + batch/iteration growth. ``l5-no-mixed`` is L5 without mixed exploration.
-#: ``authors`` is L5 with the settings of the authors' public InterSAC code (see ``_AUTHORS``).
+#: ``authors`` is L5 with the settings of the authors' public InterSAC code (see ``_AUTHORS``);
+#: ``l5-sac-like`` is L5 with SAC-like settings (see ``_SAC_LIKE``).
 PRESETS: dict[str, dict] = {
     "l1": dict(internal="mlp", activation="relu", batch_growth=False, mixed_exploration=False),
     "l2": dict(internal="densenet", activation="relu", batch_growth=False, mixed_exploration=False),
@@ -239,6 +247,7 @@ PRESETS: dict[str, dict] = {
     "l5-no-mixed": dict(internal="densenet", activation="hardswish", batch_growth=True,
                         mixed_exploration=False),
     "authors": _AUTHORS,
+    "l5-sac-like": _SAC_LIKE,
     "l5-pixels": dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True,
                       **PIXEL_OVERRIDES),
 }
@@ -251,6 +260,7 @@ PRESET_DESCRIPTIONS = {
     "l5": "L4 + batch-size and iteration growth: the full paper algorithm (default)",
     "l5-no-mixed": "everything of L5 except mixed exploration",
     "authors": "L5 with the settings of the authors' public InterSAC code (ElegantRL), not the paper's Table III",
+    "l5-sac-like": "L5 with target entropy -dim(a), eta = 0.01 and zeta = 7.3e-4 (a candidate, not the paper)",
     "l5-pixels": "L5 for the pixel tasks: replay M = 2^17 and D_on = 1024, so that it fits 24 GiB",
 }
 
