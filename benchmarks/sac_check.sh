@@ -7,13 +7,14 @@
 # Unfinished runs resume from their checkpoints; finished ones are only read. Needs the anchors extra.
 #
 #   bash benchmarks/sac_check.sh                 both arms side by side, then the comparison
-#   bash benchmarks/sac_check.sh ours            our four seeds only (one process, batched)
+#   bash benchmarks/sac_check.sh ours [SEEDS]    our seeds only, batched in one process (default 100-103;
+#                                                a part such as 100,101 trains and resumes on its own)
 #   bash benchmarks/sac_check.sh sb3 [SEED ...]  SB3's seeds only, one after another (default 100-103)
 #   bash benchmarks/sac_check.sh compare         the comparison of finished runs only
 #
 # Cost, one thread each on a 2-core AMD EPYC machine with one other run beside it: our four seeds make about
-# 12 batched updates a second, so about 3.5 hours with the evaluations; run the parts in separate sittings
-# where one sitting is shorter (each resumes where it stopped).
+# 13 batched updates a second, so about 3.3 hours with the evaluations; two parts of two seeds each, side by
+# side, take less wall time (each part resumes where it stopped).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
@@ -24,8 +25,9 @@ mkdir -p "$runs"
 common=(--env LunarLanderContinuous-v3 --total-steps "$steps" --threads 1 --no-progress)
 
 ours() {
-  OMP_NUM_THREADS=1 siac train --algo sac --preset zoo-lunarlander --seeds 100-103 "${common[@]}" \
-    --out "$runs/ours" >> "$runs/ours.log" 2>&1
+  local part=${1:-100-103}
+  OMP_NUM_THREADS=1 siac train --algo sac --preset zoo-lunarlander --seeds "$part" "${common[@]}" \
+    --out "$runs/ours" >> "$runs/ours-$part.log" 2>&1
 }
 sb3() {
   local seeds=("$@")
@@ -43,8 +45,8 @@ compare() {
 
 case "${1:-all}" in
   all) ours & sb3 & wait; compare ;;
-  ours) ours ;;
+  ours) ours "${2:-}" ;;
   sb3) shift; sb3 "$@" ;;
   compare) compare ;;
-  *) echo "usage: bash benchmarks/sac_check.sh [ours | sb3 [SEED ...] | compare]" >&2; exit 2 ;;
+  *) echo "usage: bash benchmarks/sac_check.sh [ours [SEEDS] | sb3 [SEED ...] | compare]" >&2; exit 2 ;;
 esac
