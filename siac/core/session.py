@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from . import faults
+from . import allocator, faults
 from .errors import NonFiniteStateError, RunDirectoryError, writing
 from .evaluation import EvalResult
 from .interrupt import GracefulInterrupt, Interrupted
@@ -121,6 +121,7 @@ class TrainingSession:
     # -- opening and closing -------------------------------------------------------------------------
     def __enter__(self) -> TrainingSession:
         agent, ctx = self.agent, self.agent.ctx
+        allocator.tune_for_long_runs()
         self._evaluations_log = self._progress_log = None
         if ctx.run_dir is not None:
             config = agent.run_config(self.total_steps)
@@ -271,6 +272,8 @@ class TrainingSession:
         self.bar.show(eval=last, **postfix)
         if ctx.run_dir is not None and agent.env_steps - clock.last_checkpoint_at >= ctx.checkpoint_every:
             self.checkpoint()
+        # Once a round, so that the heap's free pages do not accumulate over a long run (siac.core.allocator).
+        allocator.release_free_heap()
 
     def evaluate(self) -> EvalResult:
         agent, ctx = self.agent, self.agent.ctx

@@ -1,0 +1,61 @@
+"""Keep a long run's resident memory flat under glibc's allocator.
+
+PyTorch allocates CPU tensors with ``posix_memalign`` (64-byte alignment). Before glibc 2.38, an aligned
+request is served by carving a slightly larger block out of the heap, so the block a freed tensor leaves
+behind is a little too small for the next tensor of the same size, and the heap creeps upwards with free
+holes in it: in a SIAC soak run the bytes in use stayed at 132 MiB while the free bytes inside the heap grew
+by about 25 MiB per 100,000 samplings (docs/reliability.md, "Soak"). Two settings stop it:
+
+* :func:`tune_for_long_runs` fixes glibc's mmap threshold at 128 KiB, its initial value. glibc raises
+  the threshold every time a large block is freed (up to 32 MiB), which moves the update's large temporaries
+  into the fragmenting heap; fixed, they stay in their own mappings.
+* :func:`release_free_heap` hands the whole free pages inside the heap back to the system
+  (``malloc_trim(0)``); the training session calls it once per round.
+
+Both do nothing outside glibc, and nothing when the environment variable ``SIAC_MALLOC_TUNING`` is ``0``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import functools
+import os
+import platform
+
+DISABLE_VARIABLE = "SIAC_MALLOC_TUNING"
+"""Set to 0 to leave glibc's allocator as it is."""
+MMAP_THRESHOLD_BYTES = 128 * 1024
+"""Blocks of at least this size get their own mapping (glibc's initial threshold, kept from moving)."""
+_M_MMAP_THRESHOLD = -3  # mallopt's parameter number, from glibc's malloc.h
+
+
+@functools.cache
+def _glibc() -> ctypes.CDLL | None:
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.mallopt.argtypes, libc.mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+        libc.malloc_trim.argtypes, libc.malloc_trim.restype = [ctypes.c_size_t], ctypes.c_int
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
+def enabled() -> bool:
+    """Whether the tuning applies in this process: glibc, and not switched off by ``SIAC_MALLOC_TUNING=0``."""
+    return os.environ.get(DISABLE_VARIABLE, "1") != "0" and _glibc() is not None
+
+
+@functools.cache
+def tune_for_long_runs() -> bool:
+    """Fix glibc's mmap threshold at :data:`MMAP_THRESHOLD_BYTES` (once per process); whether it was set."""
+    libc = _glibc() if enabled() else None
+    return libc is not None and libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
+
+
+def release_free_heap() -> None:
+    """Return the free pages inside glibc's heap to the system."""
+    if enabled():
+        _glibc().malloc_trim(0)

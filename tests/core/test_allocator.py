@@ -1,0 +1,75 @@
+"""siac.core.allocator: the heap stays flat under the allocation pattern of training (large short-lived
+tensors beside small long-lived ones), and the tuning can be switched off. Each case runs in its own
+interpreter, since glibc's settings hold for the whole process."""
+
+import json
+import os
+import platform
+import subprocess
+import sys
+
+import pytest
+
+from siac.core import allocator
+
+glibc = platform.libc_ver()
+pytestmark = pytest.mark.skipif(glibc[0] != "glibc", reason="the tuning applies to glibc only")
+
+PATTERN = """
+import ctypes, json, torch
+from siac.core import allocator
+
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in
+                "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
+
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = MallInfo2
+tuned = allocator.tune_for_long_runs()
+big = [torch.ones(70_000) for _ in range(3)]
+del big  # freeing large blocks is what raises glibc's own threshold
+kept, before = [], libc.mallinfo2().arena
+for i in range(3000):  # an update's temporaries, freed at once, and one small tensor that outlives them
+    a, b = torch.ones(65_536 + 16 * (i % 7)), torch.ones(40_000)
+    kept.append(torch.ones(8))
+    del a, b
+allocator.release_free_heap()
+print(json.dumps({"tuned": tuned, "heap_growth_mib": (libc.mallinfo2().arena - before) / 2**20}))
+"""
+
+
+def run_pattern(tuning: str) -> dict:
+    env = {**os.environ, allocator.DISABLE_VARIABLE: tuning}
+    out = subprocess.run([sys.executable, "-c", PATTERN], env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout)
+
+
+def test_with_the_tuning_the_heap_does_not_grow_under_the_training_pattern():
+    """Without the tuning, glibc 2.36 grew this heap by 16 to 457 MiB (free space inside it) in repeated runs,
+    too variable to assert; with it, by under 0.2 MiB. The threshold at glibc's 32 MiB ceiling grows it by
+    over 100 MiB, so the bound below fails for a threshold that is not fixed low."""
+    result = run_pattern("1")
+    assert result["tuned"] is True
+    assert result["heap_growth_mib"] < 4
+
+
+def test_the_switch_turns_both_settings_off(monkeypatch):
+    monkeypatch.setenv(allocator.DISABLE_VARIABLE, "0")
+    assert not allocator.enabled()
+    allocator.release_free_heap()  # a no-op, not an error
+    monkeypatch.setenv(allocator.DISABLE_VARIABLE, "1")
+    assert allocator.enabled()
+
+
+def test_a_training_session_fixes_the_threshold_and_releases_the_heap_once_a_round(monkeypatch, tmp_path):
+    from siac import SIAC, preset
+
+    calls = {"tune": 0, "release": 0}
+    monkeypatch.setattr(allocator, "tune_for_long_runs", lambda: calls.__setitem__("tune", calls["tune"] + 1))
+    monkeypatch.setattr(allocator, "release_free_heap", lambda: calls.__setitem__("release", calls["release"] + 1))
+    config = preset("l5-no-mixed", width=16, warmup_steps=64, round_steps=50, iterations=5, batch_size=16,
+                    buffer_size=1024)
+    agent = SIAC("Pendulum-v1", config, seed=100, progress=False, eval_every=10**6)
+    agent.learn(64 + 3 * 50)
+    assert calls == {"tune": 1, "release": agent.run.state.rounds}
+    assert agent.run.state.rounds == 3
