@@ -34,7 +34,7 @@ sb3() {
   [ "${#seeds[@]}" -gt 0 ] || seeds=(100 101 102 103)
   for seed in "${seeds[@]}"; do
     OMP_NUM_THREADS=1 siac train --algo sb3-sac --preset zoo --seed "$seed" "${common[@]}" \
-      --out "$runs/sb3/seed$seed" >> "$runs/sb3.log" 2>&1
+      --out "$runs/sb3/seed$seed" >> "$runs/sb3-seed$seed.log" 2>&1
   done
 }
 compare() {
