@@ -10,7 +10,9 @@ by about 25 MiB per 100,000 samplings (docs/reliability.md, "Soak"). Two setting
   the threshold every time a large block is freed (up to 32 MiB), which moves the update's large temporaries
   into the fragmenting heap; fixed, they stay in their own mappings.
 * :func:`release_free_heap` hands the whole free pages inside the heap back to the system
-  (``malloc_trim(0)``); the training session calls it once per round.
+  (``malloc_trim(0)``); the training session calls it once per round, and it runs at most once every
+  :data:`RELEASE_INTERVAL_S` seconds, because a trim of a large heap takes milliseconds and a round of SAC's
+  zoo presets is a single sampling.
 
 Both do nothing outside glibc, and nothing when the environment variable ``SIAC_MALLOC_TUNING`` is ``0``.
 """
@@ -19,14 +21,19 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import math
 import os
 import platform
+import time
 
 DISABLE_VARIABLE = "SIAC_MALLOC_TUNING"
 """Set to 0 to leave glibc's allocator as it is."""
 MMAP_THRESHOLD_BYTES = 128 * 1024
 """Blocks of at least this size get their own mapping (glibc's initial threshold, kept from moving)."""
+RELEASE_INTERVAL_S = 5.0
+"""The shortest wall time between two releases of the heap's free pages."""
 _M_MMAP_THRESHOLD = -3  # mallopt's parameter number, from glibc's malloc.h
+_last_release = -math.inf
 
 
 @functools.cache
@@ -54,7 +61,13 @@ def tune_for_long_runs() -> bool:
     return libc is not None and libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
 
 
-def release_free_heap() -> None:
-    """Return the free pages inside glibc's heap to the system."""
-    if enabled():
-        _glibc().malloc_trim(0)
+def release_free_heap(now: float | None = None) -> bool:
+    """Return the free pages inside glibc's heap to the system, unless the last release was less than
+    :data:`RELEASE_INTERVAL_S` seconds ago (``now``: a ``time.monotonic()`` reading); whether it ran."""
+    global _last_release
+    now = time.monotonic() if now is None else now
+    if not enabled() or now - _last_release < RELEASE_INTERVAL_S:
+        return False
+    _last_release = now
+    _glibc().malloc_trim(0)
+    return True

@@ -56,12 +56,20 @@ def test_with_the_tuning_the_heap_does_not_grow_under_the_training_pattern():
 def test_the_switch_turns_both_settings_off(monkeypatch):
     monkeypatch.setenv(allocator.DISABLE_VARIABLE, "0")
     assert not allocator.enabled()
-    allocator.release_free_heap()  # a no-op, not an error
+    assert not allocator.release_free_heap(now=1e9)
     monkeypatch.setenv(allocator.DISABLE_VARIABLE, "1")
     assert allocator.enabled()
 
 
-def test_a_training_session_fixes_the_threshold_and_releases_the_heap_once_a_round(monkeypatch, tmp_path):
+def test_releases_are_at_least_the_interval_apart(monkeypatch):
+    monkeypatch.setattr(allocator, "_last_release", -float("inf"))
+    start = 1e6
+    assert allocator.release_free_heap(now=start)
+    assert not allocator.release_free_heap(now=start + allocator.RELEASE_INTERVAL_S / 2)
+    assert allocator.release_free_heap(now=start + allocator.RELEASE_INTERVAL_S)
+
+
+def test_a_training_session_fixes_the_threshold_and_asks_for_a_release_once_a_round(monkeypatch, tmp_path):
     from siac import SIAC, preset
 
     calls = {"tune": 0, "release": 0}
