@@ -34,9 +34,6 @@ def main() -> None:
     args = parser.parse_args()
     if os.environ.get(allocator.DISABLE_VARIABLE) != "0":
         parser.error(f"run with {allocator.DISABLE_VARIABLE}=0 so that training leaves the threshold alone")
-    libc = allocator._glibc()
-    if libc is None:
-        parser.error("needs glibc")
     torch.set_num_threads(1)
     config = preset("l5", iterations=args.iterations, mixed_exploration=False)
     agent = SIAC("LunarLanderContinuous-v3", config, seed=100, progress=False)
@@ -45,7 +42,8 @@ def main() -> None:
     times: dict[str, list[float]] = {name: [] for name in SETTINGS}
     for i in range(args.rounds):
         name = list(SETTINGS)[i % 2]
-        libc.mallopt(-3, SETTINGS[name])
+        if not allocator.set_mmap_threshold(SETTINGS[name]):
+            parser.error("needs glibc")
         steps += config.round_steps
         start = time.perf_counter()
         agent.learn(steps)

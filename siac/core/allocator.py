@@ -54,11 +54,17 @@ def enabled() -> bool:
     return os.environ.get(DISABLE_VARIABLE, "1") != "0" and _glibc() is not None
 
 
+def set_mmap_threshold(nbytes: int) -> bool:
+    """Fix glibc's mmap threshold at ``nbytes`` (which also stops glibc from moving it), whatever
+    ``SIAC_MALLOC_TUNING`` says; whether it was set (False outside glibc)."""
+    libc = _glibc()
+    return libc is not None and libc.mallopt(_M_MMAP_THRESHOLD, nbytes) == 1
+
+
 @functools.cache
 def tune_for_long_runs() -> bool:
     """Fix glibc's mmap threshold at :data:`MMAP_THRESHOLD_BYTES` (once per process); whether it was set."""
-    libc = _glibc() if enabled() else None
-    return libc is not None and libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
+    return enabled() and set_mmap_threshold(MMAP_THRESHOLD_BYTES)
 
 
 def release_free_heap(now: float | None = None) -> bool:
