@@ -195,14 +195,17 @@ def check_memory(buffer_size: int, width: int, internal_layers: int) -> None:
                        [width // 2] * (internal_layers + 1))
 
 
+#: Table II's L5: DenseNet, hard-swish, batch and iteration growth, mixed exploration.
+_L5_LEVELS = dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True)
+
 #: Where the ``authors`` preset's values come from. ER = github.com/AI4Finance-Foundation/ElegantRL; the
 #: InterSAC version is ER commit 006ed90cde298fe21d1c79265e86d61ff8156242 (2021-03-17), whose
 #: elegantrl/agent.py (``AgentBase.__init__``, ``AgentInterSAC``) and elegantrl/run.py (``Arguments``) are
 #: cited by line. docs/usage.md and docs/paper-fidelity.md list what that code does and is not adopted.
 _AUTHORS = dict(
-    # l5's levels: DenseNet, hard-swish, batch and iteration growth, mixed exploration (the authors' code has
-    # no on-policy helper; the preset keeps the paper's, so that it differs from l5 only in the settings).
-    internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True,
+    # l5's levels (the authors' code has no on-policy helper; the preset keeps the paper's, so that it
+    # differs from l5 only in the settings).
+    **_L5_LEVELS,
     polyak=2**-8,  # ER 006ed90 elegantrl/agent.py:44 AgentBase.__init__, soft_update_tau = 2 ** -8 (used at :751)
     tau=0.005,  # ER 006ed90 elegantrl/agent.py:725 obj_c = 0.995 obj_c + 0.005 (sum of twin losses) / 2
     critic_loss_sum=True,  # ER 006ed90 elegantrl/agent.py:723 obj_critic = criterion(q1) + criterion(q2)
@@ -231,8 +234,7 @@ PIXEL_OVERRIDES = dict(buffer_size=2**17, helper_buffer_size=2**10)
 #: of SAC's usual settings, SAC's entropy target -dim(a), a faster target network (eta = 0.01) and
 #: rl-baselines3-zoo's LunarLanderContinuous learning rate (zeta = 7.3e-4, the shared blocks at half of it as
 #: in L5). It is a candidate, not the paper: l5 keeps Table III.
-_SAC_LIKE = dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True,
-                 target_entropy="neg-dim", polyak=0.01, lr=7.3e-4)
+_SAC_LIKE = dict(**_L5_LEVELS, target_entropy="neg-dim", polyak=0.01, lr=7.3e-4)
 
 #: Table II, cumulative: L1 MLP internal network + adaptive objective; L2 DenseNet; L3 + mixed exploration;
 #: L4 + hard-swish; L5 + batch/iteration growth. ``l5-no-mixed`` is L5 without mixed exploration.
@@ -243,13 +245,11 @@ PRESETS: dict[str, dict] = {
     "l2": dict(internal="densenet", activation="relu", batch_growth=False, mixed_exploration=False),
     "l3": dict(internal="densenet", activation="relu", batch_growth=False, mixed_exploration=True),
     "l4": dict(internal="densenet", activation="hardswish", batch_growth=False, mixed_exploration=True),
-    "l5": dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True),
-    "l5-no-mixed": dict(internal="densenet", activation="hardswish", batch_growth=True,
-                        mixed_exploration=False),
+    "l5": _L5_LEVELS,
+    "l5-no-mixed": {**_L5_LEVELS, "mixed_exploration": False},
     "authors": _AUTHORS,
     "l5-sac-like": _SAC_LIKE,
-    "l5-pixels": dict(internal="densenet", activation="hardswish", batch_growth=True, mixed_exploration=True,
-                      **PIXEL_OVERRIDES),
+    "l5-pixels": dict(**_L5_LEVELS, **PIXEL_OVERRIDES),
 }
 DEFAULT_PRESET = "l5"
 PRESET_DESCRIPTIONS = {
