@@ -114,7 +114,7 @@ _SIAC_NETWORK = dict(
 SIAC_FIELDS = dict(
     _SIAC_NETWORK, kappa=real(0, 1, lo_open=True),
     target_entropy=either(choice("log-dim", "neg-dim"), real(-100, 100)),
-    initial_alpha=either(choice("neg-e-log-dim"), real(0, 100, lo_open=True)),
+    initial_alpha=either(choice("neg-e-log-dim"), POSITIVE),
     mixed_exploration=flag(), helper_buffer_size=integer(1, 2**16, memory=True), helper_hidden_sizes=widths(),
     helper_lr=LR, helper_epochs=integer(1, 50), helper_fit_steps=COUNT, helper_fit_batch_size=COUNT,
     helper_fit_lr=LR, actor_q_source=choice("online-detached", "target"), log_std_min=real(-30, 5),
@@ -148,7 +148,7 @@ _BASELINE = dict(
     reward_scale=POSITIVE, compile_update=flag(),
 )
 SAC_FIELDS = dict(_BASELINE, target_entropy=either(choice("log-dim", "neg-dim"), real(-100, 100)),
-                  initial_alpha=real(0, 100, lo_open=True), log_std_min=real(-30, 5), log_std_max=real(-30, 5))
+                  initial_alpha=POSITIVE, log_std_min=real(-30, 5), log_std_max=real(-30, 5))
 TD3_FIELDS = dict(_BASELINE, exploration_noise=NON_NEGATIVE, policy_noise=NON_NEGATIVE, noise_clip=NON_NEGATIVE,
                   policy_delay=integer(1, 10))
 
