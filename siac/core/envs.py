@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium import spaces
 
 import siac.core.pixels  # noqa: F401  (importing it registers the pixel tasks' gymnasium ids)
+from siac.core.box2d_shapes import own_fixture_shapes
 from siac.core.errors import ConfigError, EnvironmentSpecError
 from siac.core.spaces import ObservationSpec
 
@@ -442,6 +443,9 @@ def make_env(spec: TaskSpec, *, render_mode: str | None = None) -> gymnasium.Env
         raise EnvironmentSpecError(
             f"cannot build environment {spec.name!r}: module {ex.name!r} is not installed"
         ) from ex
+    # Box2D environments import Box2D when they are built and make their bodies at reset, so the fix is in
+    # place before the first shape is made.
+    own_fixture_shapes()
     try:
         env_spaces(env)
     except BaseException:
