@@ -145,7 +145,7 @@ _BASELINE = dict(
     hidden_sizes=widths(), activation=choice("relu", "tanh"), lr=LR, lr_decay_steps=integer(1, 10**6, optional=True),
     buffer_size=integer(1, 2**20, memory=True), batch_size=integer(1, 1024), gamma=UNIT,
     tau=real(0, 1, lo_open=True), warmup_steps=COUNT, round_steps=COUNT, iterations=integer(0, 4096),
-    reward_scale=POSITIVE, compile_update=flag(),
+    reward_scale=POSITIVE, reset_each_round=flag(), log_every=COUNT, compile_update=flag(),
 )
 SAC_FIELDS = dict(_BASELINE, target_entropy=either(choice("log-dim", "neg-dim"), real(-100, 100)),
                   initial_alpha=POSITIVE, log_std_min=real(-30, 5), log_std_max=real(-30, 5))

@@ -136,7 +136,8 @@ class LoopSettings:
     batch_size: int  # N
     reward_scale: float = 1.0
     reset_each_round: bool = False
-    log_every: int = 1  # a progress row at the end of the first round at or after this many samplings
+    log_every: int = 1  # a progress row at the end of the first round this many samplings after the last row,
+    # and at the end of the last round
 
 
 @dataclass
@@ -198,10 +199,12 @@ class RoundHooks:
 class Session(Protocol):
     """What the loop reports to (a :class:`~siac.core.session.TrainingSession`)."""
 
+    total_steps: int
+
     def advance(self, steps: int = 1) -> None: ...
     def check_interrupt(self) -> None: ...
     def round_rate(self) -> tuple[float, float]: ...
-    def end_round(self, row: dict[str, Any], **postfix: Any) -> None: ...
+    def end_round(self, row: dict[str, Any] | None, **postfix: Any) -> None: ...
     def write(self, message: str) -> None: ...
     def kept_checkpoint(self, accept: Callable[[dict[str, Any]], bool]) -> Any: ...
     def go_back_to(self, loaded: Any, reason: str) -> None: ...
@@ -343,14 +346,16 @@ class OffPolicyRun:
         hooks.after_updates(self)
         state.rounds += 1
         state.phase, state.round_step, state.round_update = "explore", 0, 0
-        if state.env_steps - state.logged_at < self.settings.log_every:
-            return
         count = state.metric_updates
         means = {k: float(v) / count for k, v in self.metric_sums.items()} if count else {}
+        # Every round, logged or not, so that no checkpoint follows a diverged update.
+        hooks.check_metrics(self, means)
+        if state.env_steps - state.logged_at < self.settings.log_every and state.env_steps < session.total_steps:
+            session.end_round(None)
+            return
         self.metric_sums = {}
         state.metric_updates = 0
         state.logged_at = state.env_steps
-        hooks.check_metrics(self, means)
         columns, shown = hooks.round_row(self, means)
         elapsed, steps = session.round_rate()
         recent = list(self.runner.recent_returns)[-10:]
@@ -358,7 +363,7 @@ class OffPolicyRun:
             "env_steps": state.env_steps, "updates": state.updates, "rounds": state.rounds, **columns,
             "batch_size": state.batch_size, "iterations": state.iterations,
             "train_episode_return": float(np.mean(recent)) if recent else None,
-            "steps_per_s": steps / elapsed, "updates_per_s": state.iterations / elapsed,
+            "steps_per_s": steps / elapsed, "updates_per_s": count / elapsed,
         }
         session.end_round(row, **shown)
 
@@ -369,6 +374,7 @@ class OffPolicyRun:
             "learner": self.learner.state_dict(),
             "hooks": self.hooks.state_dict(),
             "runner": self.runner.state_dict(),
+            "metric_sums": dict(self.metric_sums),
             "rng": {"act": self.act_generator.get_state(), "update": self.update_generator.get_state(),
                     "warmup": encode_numpy_rng_state(self.warmup_rng.bit_generator.state)},
         }
@@ -386,9 +392,11 @@ class OffPolicyRun:
         self.warmup_rng.bit_generator.state = decode_numpy_rng_state(state["rng"]["warmup"])
         if buffer and "buffer" in state:
             self.buffer.load_state_dict(state["buffer"])
-        # Mid-round the round's metric sums restart; the counters and schedule carry on.
-        self.metric_sums = {}
-        self.state.metric_updates = 0
+        if "metric_sums" in state:  # with the count of updates in them, restored with the loop's state
+            self.metric_sums = dict(state["metric_sums"])
+        else:  # a checkpoint saved without them: the metrics restart; the counters and schedule carry on
+            self.metric_sums = {}
+            self.state.metric_updates = 0
 
 
 # -- one seed or several -------------------------------------------------------------------------------

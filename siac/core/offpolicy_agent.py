@@ -29,18 +29,19 @@ from .session import TrainingSession
 
 def offpolicy_run(ctx: AgentContext, config: Any, learner: OffPolicyLearner, buffer: ReplayBuffer,
                   hooks: RoundHooks, *, act_seed: int, update_seed: int, warmup_seed: int, env_seed: int,
-                  reset_each_round: bool = False) -> OffPolicyRun:
+                  reset_each_round: bool = False, log_every: int = 1) -> OffPolicyRun:
     """One seed's run on the shared loop: ``ctx``'s training environment and ``buffer``, the round structure
     of ``config`` (its ``warmup_steps``, ``round_steps``, ``iterations``, ``batch_size`` and ``reward_scale``),
     and explicit random streams for acting noise, update noise and sampling, warm-up actions and the
-    environment's resets."""
+    environment's resets; a progress row every round, or at most every ``log_every`` samplings."""
     return OffPolicyRun(
         runner=EnvRunner(ctx.env, env_seed % 2**31, ctx.scaler),
         buffer=buffer,
         learner=learner,
         settings=LoopSettings(warmup_steps=config.warmup_steps, round_steps=config.round_steps,
                               iterations=config.iterations, batch_size=config.batch_size,
-                              reward_scale=config.reward_scale, reset_each_round=reset_each_round),
+                              reward_scale=config.reward_scale, reset_each_round=reset_each_round,
+                              log_every=log_every),
         act_generator=torch.Generator(device=ctx.device).manual_seed(act_seed),
         update_generator=torch.Generator(device=ctx.device).manual_seed(update_seed),
         warmup_rng=np.random.default_rng(warmup_seed),

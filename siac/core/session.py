@@ -8,7 +8,7 @@ An agent's ``learn`` opens a :class:`TrainingSession` around its loop and report
             ...                      # the algorithm's own steps and updates
             session.advance(1)       # progress bar; Ctrl-C is noticed here, between two steps
             ...
-            session.end_round(row)   # logs the row; evaluates and checkpoints when due
+            session.end_round(row)   # logs the row (None: none); evaluates and checkpoints when due
 
 On a normal exit the session evaluates once more (if the last evaluation is not at the final step),
 checkpoints and writes the summary. After Ctrl-C it checkpoints where training stands and raises
@@ -257,15 +257,17 @@ class TrainingSession:
         self._round_clock = (now, self.agent.env_steps)
         return max(now - t0, 1e-9), self.agent.env_steps - steps0
 
-    def end_round(self, row: dict[str, Any], **postfix: Any) -> None:
-        """Log one progress row; evaluate and checkpoint when due; update the progress bar."""
+    def end_round(self, row: dict[str, Any] | None, **postfix: Any) -> None:
+        """Log one progress row (none for ``None``: a round between two rows); evaluate and checkpoint when
+        due; update the progress bar."""
         agent, ctx = self.agent, self.agent.ctx
         clock = ctx.clock
-        row = {**row, "wall_time_s": self.tick()}
-        if self._progress_log is not None:
-            self._progress_log.append(row)
-            clock.progress_rows += 1
-        self.tb.scalars(agent.env_steps, {k: v for k, v in row.items() if v is not None}, "train")
+        if row is not None:
+            row = {**row, "wall_time_s": self.tick()}
+            if self._progress_log is not None:
+                self._progress_log.append(row)
+                clock.progress_rows += 1
+            self.tb.scalars(agent.env_steps, {k: v for k, v in row.items() if v is not None}, "train")
         if agent.env_steps >= clock.next_eval_at:
             self.evaluate()
         last = None if self.last_eval is None else f"{self.last_eval.mean_return:.1f}"

@@ -159,7 +159,7 @@ def test_the_rate_is_set_for_every_optimizer_at_the_end_of_exploration(algo):
 
 def small(lr_decay_steps):
     return sac.preset("sac-b", hidden_sizes=(16, 16), warmup_steps=64, round_steps=25, iterations=10, batch_size=16,
-                      buffer_size=2048, lr=1e-3, lr_decay_steps=lr_decay_steps)
+                      buffer_size=2048, lr=1e-3, lr_decay_steps=lr_decay_steps, log_every=1)  # a row per round
 
 
 def make(seed, run_dir, lr_decay_steps=150):

@@ -133,3 +133,26 @@ def test_a_group_killed_between_its_seeds_checkpoints_resumes_in_lockstep(tmp_pa
         a, b = (load_checkpoint(RunDirectory(path / seed).checkpoint_path) for path in (killed, reference))
         for part in ("learner", "buffer", "rng", "loop"):
             assert_equal(a[part], b[part], f"{seed}: {part}")
+
+
+def test_a_run_killed_between_two_progress_rows_resumes_to_the_same_rows(tmp_path):
+    """SAC with rounds of 34 after 64 warm-up samplings (ending at 98, 132, 166, ...) and a progress row at most
+    every 100 samplings: rows at 132, 234 and 336 (the last round); checkpoints every 50 at 98, 166, 234 and 302.
+    Killed in the round after the checkpoint at 166, the run resumes from it with the metric sums of the
+    updates since the row at 132, so the row at 234 averages the same 102 updates as the uninterrupted run's."""
+
+    def spec(out) -> RunSpec:
+        overrides = dict(hidden_sizes=(16, 16), warmup_steps=64, round_steps=34, iterations=34, batch_size=16,
+                         buffer_size=1024, log_every=100, reset_each_round=True)
+        return RunSpec(env="Pendulum-v1", algo="sac", overrides=overrides, seed=100, total_steps=336, eval_every=100,
+                       eval_episodes=1, checkpoint_every=50, progress=False, out=out)
+
+    reference, killed = tmp_path / "reference", tmp_path / "killed"
+    assert in_child(spec(reference)) is None
+    rows = logged(reference / "progress.csv")
+    assert [(int(r["env_steps"]), int(r["updates"])) for r in rows] == [(132, 68), (234, 170), (336, 272)]
+    assert in_child(spec(killed), ("explore", 110)) == signal.SIGKILL  # exploration step 110: sampling 174
+    assert RunDirectory(killed).read_checkpoint().state["loop"]["env_steps"] == 166
+    assert in_child(spec(killed)) is None
+    assert logged(killed / "progress.csv") == rows
+    assert logged(killed / "evaluations.csv") == logged(reference / "evaluations.csv")

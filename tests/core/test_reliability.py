@@ -153,6 +153,33 @@ def test_a_policy_gone_non_finite_stops_the_run_without_saving_it(tmp_path):
     assert kept["loop"]["env_steps"] == 164 and non_finite_entries(kept["learner"]) == []
 
 
+def test_a_non_finite_loss_stops_a_round_that_logs_no_row(tmp_path):
+    """SAC with rounds of 25 after 64 warm-up samplings and a progress row only every 10,000: the round ending
+    at 139 logs no row, and its non-finite loss still stops the run there, before the checkpoint due at 139."""
+    from siac.algos.offpolicy_baselines.sac import SAC, preset
+
+    config = preset("sac-b", hidden_sizes=(16, 16), warmup_steps=64, round_steps=25, iterations=10, batch_size=16,
+                    buffer_size=2048, log_every=10_000)
+    agent = SAC("Pendulum-v1", config, seed=0, eval_every=1000, eval_episodes=1, run_dir=tmp_path / "run",
+                checkpoint_every=50, progress=False)
+    learner, calls = agent.run.learner, [0]
+    original = learner.metrics
+
+    def metrics(terms):
+        calls[0] += 1
+        values = original(terms)
+        return {**values, "critic": torch.tensor(float("nan"))} if calls[0] == 25 else values  # round 3 (139)
+
+    learner.metrics = metrics
+    try:
+        with pytest.raises(NonFiniteLossError, match=r"round 3 \(env step 139"):
+            agent.learn(400)
+    finally:
+        agent.close()
+    assert load_checkpoint(agent.ctx.run_dir.checkpoint_path)["loop"]["env_steps"] == 89
+    assert (tmp_path / "run" / "progress.csv").read_text().count("\n") == 1  # the header alone
+
+
 def test_a_non_finite_action_or_reward_never_enters_the_buffer():
     agent = tiny_agent()
     try:
@@ -385,8 +412,8 @@ ON_POLICY_LOGS = ([50, 100, 150, 200, 250, 300], [100, 200, 300])
 ALGORITHMS = {
     "siac": ({**OFF_POLICY, "width": 16, "mixed_exploration": False}, 264, 314, OFF_POLICY_LOGS),
     "iac": ({**OFF_POLICY, "width": 16}, 264, 314, OFF_POLICY_LOGS),
-    "sac": ({**OFF_POLICY, "hidden_sizes": (16, 16)}, 264, 314, OFF_POLICY_LOGS),
-    "td3": ({**OFF_POLICY, "hidden_sizes": (16, 16)}, 264, 314, OFF_POLICY_LOGS),
+    "sac": ({**OFF_POLICY, "hidden_sizes": (16, 16), "log_every": 1}, 264, 314, OFF_POLICY_LOGS),
+    "td3": ({**OFF_POLICY, "hidden_sizes": (16, 16), "log_every": 1}, 264, 314, OFF_POLICY_LOGS),
     "ppo": (ON_POLICY, 250, 300, ON_POLICY_LOGS),
     "a2c": (ON_POLICY, 250, 300, ON_POLICY_LOGS),
     # 64 warm-up samplings into its replay buffer, then rollouts of 50: its rows fall where the rounds' do

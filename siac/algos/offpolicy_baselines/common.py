@@ -227,6 +227,12 @@ class BaselineConfig:
     """Updates K after each round's T steps (docs/paper-fidelity.md on how Table IV is read)."""
     reward_scale: float = 1.0
     """Multiply rewards by this before storing them."""
+    reset_each_round: bool = False
+    """Reset the environment at the start of every round instead of continuing the running episode across
+    rounds (then a resume from a checkpoint at a round's end continues exactly as the run would have)."""
+    log_every: int = 1000
+    """A progress row at the end of the first round at least this many samplings after the last row (every
+    round when rounds are this long; the zoo presets' rounds are a single sampling)."""
     compile_update: bool = False
     """Compile the update's gradient computations with torch.compile (on CUDA as CUDA graphs). Same update
     to float32 rounding; the first updates pay the compilation time."""
@@ -259,6 +265,7 @@ class BaselineConfig:
             (self.round_steps >= 1, f"round_steps must be >= 1, got {self.round_steps}"),
             (self.iterations >= 0, f"iterations must be >= 0, got {self.iterations}"),
             (self.reward_scale > 0.0, f"reward_scale must be positive, got {self.reward_scale}"),
+            (self.log_every >= 1, f"log_every must be >= 1, got {self.log_every}"),
         ]
 
     def to_dict(self) -> dict:
@@ -368,7 +375,8 @@ class BaselineAgent(OffPolicyAgent):
             self.learner = self.build_learner()
         self.run = offpolicy_run(ctx, cfg, self.learner, ctx.replay_buffer(cfg.buffer_size),
                                  BaselineRounds(self.learner, cfg), act_seed=act_seed, update_seed=update_seed,
-                                 warmup_seed=warmup_seed, env_seed=env_seed)
+                                 warmup_seed=warmup_seed, env_seed=env_seed, reset_each_round=cfg.reset_each_round,
+                                 log_every=cfg.log_every)
 
     def build_learner(self):
         raise NotImplementedError
