@@ -14,16 +14,11 @@ from __future__ import annotations
 
 import argparse
 import collections
-import ctypes
 import gc
 import time
 
 from siac import SIAC
-
-
-class MallInfo2(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_size_t) for name in
-                "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
+from siac.core.allocator import heap_info
 
 
 def rss_mib() -> float:
@@ -38,8 +33,6 @@ def main() -> None:
     parser.add_argument("--chunks", type=int, default=4, help="readings")
     parser.add_argument("--no-eval", action="store_true", help="no evaluations while continuing")
     args = parser.parse_args()
-    libc = ctypes.CDLL("libc.so.6")
-    libc.mallinfo2.restype = MallInfo2
     agent = SIAC.load(args.checkpoint, progress=False)
     if args.no_eval:
         agent.ctx.clock.next_eval_at = 2**62
@@ -49,7 +42,7 @@ def main() -> None:
         steps += args.chunk
         agent.learn(steps)
         gc.collect()
-        heap, kinds = libc.mallinfo2(), collections.Counter(type(o).__name__ for o in gc.get_objects())
+        heap, kinds = heap_info(), collections.Counter(type(o).__name__ for o in gc.get_objects())
         print(f"{agent.env_steps:,}: resident {rss_mib():.1f} MiB; heap {heap.arena / 2**20:.1f}, in use "
               f"{heap.uordblks / 2**20:.1f}, free {heap.fordblks / 2**20:.1f}, mapped {heap.hblkhd / 2**20:.1f} MiB; "
               f"{sum(kinds.values()):,} objects, {kinds['Tensor']} tensors; {time.perf_counter() - start:.0f} s",

@@ -49,6 +49,24 @@ def _glibc() -> ctypes.CDLL | None:
     return libc
 
 
+class HeapInfo(ctypes.Structure):
+    """glibc's ``struct mallinfo2`` (glibc 2.33 and later): ``arena`` is the heap's size, ``uordblks`` its
+    bytes in use, ``fordblks`` the free bytes inside it and ``hblkhd`` the bytes in blocks of their own
+    mapping."""
+
+    _fields_ = [(name, ctypes.c_size_t) for name in
+                "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
+
+
+def heap_info() -> HeapInfo | None:
+    """glibc's reading of its heap now (``mallinfo2``); None outside glibc or before 2.33."""
+    libc = _glibc()
+    if libc is None or not hasattr(libc, "mallinfo2"):
+        return None
+    libc.mallinfo2.restype = HeapInfo
+    return libc.mallinfo2()
+
+
 def enabled() -> bool:
     """Whether the tuning applies in this process: glibc, and not switched off by ``SIAC_MALLOC_TUNING=0``."""
     return os.environ.get(DISABLE_VARIABLE, "1") != "0" and _glibc() is not None

@@ -16,25 +16,19 @@ glibc = platform.libc_ver()
 pytestmark = pytest.mark.skipif(glibc[0] != "glibc", reason="the tuning applies to glibc only")
 
 PATTERN = """
-import ctypes, json, torch
+import json, torch
 from siac.core import allocator
 
-class MallInfo2(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_size_t) for n in
-                "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
-
-libc = ctypes.CDLL("libc.so.6")
-libc.mallinfo2.restype = MallInfo2
 tuned = allocator.tune_for_long_runs()
 big = [torch.ones(70_000) for _ in range(3)]
 del big  # freeing large blocks is what raises glibc's own threshold
-kept, before = [], libc.mallinfo2().arena
+kept, before = [], allocator.heap_info().arena
 for i in range(3000):  # an update's temporaries, freed at once, and one small tensor that outlives them
     a, b = torch.ones(65_536 + 16 * (i % 7)), torch.ones(40_000)
     kept.append(torch.ones(8))
     del a, b
 allocator.release_free_heap()
-print(json.dumps({"tuned": tuned, "heap_growth_mib": (libc.mallinfo2().arena - before) / 2**20}))
+print(json.dumps({"tuned": tuned, "heap_growth_mib": (allocator.heap_info().arena - before) / 2**20}))
 """
 
 
@@ -81,3 +75,12 @@ def test_a_training_session_fixes_the_threshold_and_asks_for_a_release_once_a_ro
     agent.learn(64 + 3 * 50)
     assert calls == {"tune": 1, "release": agent.run.state.rounds}
     assert agent.run.state.rounds == 3
+
+
+def test_heap_info_reads_the_heap_in_use_growing_with_an_allocation():
+    before = allocator.heap_info()
+    kept = [bytearray(1000) for _ in range(1000)]  # small blocks: inside the heap, not mapped on their own
+    after = allocator.heap_info()
+    assert before.arena >= before.uordblks > 0
+    assert 1000 * 1000 <= after.uordblks - before.uordblks < 2 * 1000 * 1000
+    del kept

@@ -29,24 +29,20 @@ glibc_only = pytest.mark.skipif(platform.system() != "Linux" or not platform.lib
 # Resets LunarLanderContinuous N times after a warm-up and prints the bytes in use it gained per reset, then a
 # checksum of a 300-step trajectory from a fixed seed and fixed actions.
 PROBE = """
-import ctypes, gc, json, sys
+import gc, json
 import numpy as np
+from siac.core.allocator import heap_info
 from siac.core.envs import TASKS, make_env
-class Info(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_size_t) for n in
-                "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
-libc = ctypes.CDLL("libc.so.6")
-libc.mallinfo2.restype = Info
 env = make_env(TASKS["LunarLanderContinuous"])
 env.reset(seed=0)
 for _ in range(100):
     env.reset()
 gc.collect()
-before = libc.mallinfo2().uordblks
+before = heap_info().uordblks
 for _ in range(1000):
     env.reset()
 gc.collect()
-per_reset = (libc.mallinfo2().uordblks - before) / 1000
+per_reset = (heap_info().uordblks - before) / 1000
 env.reset(seed=3)
 actions = np.random.default_rng(3).uniform(-1, 1, size=(300, 2)).astype(np.float32)
 trajectory = []
