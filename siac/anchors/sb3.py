@@ -41,6 +41,7 @@ from siac.core.checkpoint import load_checkpoint, save_checkpoint
 from siac.core.context import AgentContext, seed_streams
 from siac.core.envs import TaskSpec, make_env
 from siac.core.errors import CheckpointError, ConfigError
+from siac.core.loop import CheckedEnv
 from siac.core.session import TrainingSession
 
 from .config import ANCHORS, TABLE_IV, TABLE_IV_COMMON, TABLE_IV_SPECIFIC, AnchorSpec, SB3Common
@@ -162,7 +163,8 @@ class SB3Agent(Agent):
         from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
         task = self.task
-        venv = DummyVecEnv([lambda: Monitor(make_env(task)) for _ in range(self.n_envs)])
+        # Checked as our own loops check theirs: a NaN, a wrong shape or an exception names its step and episode.
+        venv = DummyVecEnv([lambda: Monitor(CheckedEnv(make_env(task))) for _ in range(self.n_envs)])
         normalize = self.hyperparameters.get("normalize", False)
         if normalize:
             kwargs = dict(normalize) if isinstance(normalize, dict) else {}

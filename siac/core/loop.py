@@ -153,3 +153,42 @@ class EnvRunner:
         self.completed_episodes = int(state["completed_episodes"])
         self.recent_returns = deque(state["recent_returns"], maxlen=self.recent_returns.maxlen)
         self.obs = None
+
+
+class CheckedEnv(gym.Wrapper):
+    """An environment that raises :class:`EnvironmentFaultError`, naming the step and the episode, where
+    :class:`EnvRunner` would: on an observation of the wrong shape or with NaN or infinity, a reward that is not
+    a finite number, or an exception inside its ``reset`` or ``step``. For loops that step an environment
+    themselves (the Stable-Baselines3 anchors); what it returns is the environment's own, unchanged."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.obs_spec = env_spaces(env)[0]
+        self.episodes_started = 0
+        self.episode_step = 0
+        self.episode_reset_seed: int | None = None
+
+    def _where(self) -> str:
+        return f"step {self.episode_step} of episode {self.episodes_started} (reset seed {self.episode_reset_seed})"
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self.episode_reset_seed, self.episode_step = seed, 0
+        try:
+            obs, info = self.env.reset(seed=seed, options=options)
+        except Exception as exc:  # the environment's own code failed
+            raise EnvironmentFaultError(f"the environment's reset raised {type(exc).__name__}: {exc} (episode "
+                                        f"{self.episodes_started + 1}, reset seed {seed})") from exc
+        self.episodes_started += 1
+        checked_observation(obs, self.obs_spec, "first observation", self._where())
+        return obs, info
+
+    def step(self, action):
+        self.episode_step += 1
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        except Exception as exc:  # the environment's own code failed
+            raise EnvironmentFaultError(f"the environment's step raised {type(exc).__name__}: {exc} (at "
+                                        f"{self._where()})") from exc
+        checked_observation(obs, self.obs_spec, "observation", self._where())
+        checked_reward(reward, self._where())
+        return obs, reward, terminated, truncated, info

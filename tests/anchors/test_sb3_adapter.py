@@ -140,3 +140,27 @@ def test_an_unknown_task_of_the_zoo_is_a_clear_error():
     spec = RunSpec(env="BipedalWalkerHardcore-v3", algo="sb3-crossq", preset="zoo", seed=100, progress=False)
     with pytest.raises(ZooError, match="has no crossq hyperparameters for 'BipedalWalkerHardcore-v3'"):
         build_agents([spec])
+
+
+@pytest.mark.parametrize("algo", ["sb3-sac", "sb3-ppo"])
+@pytest.mark.parametrize(("fault", "match"), [
+    ("nan-obs", "non-finite observation at step 5 of episode 3"),
+    ("inf-reward", r"non-finite reward \(inf\) at step 5 of episode 3"),
+    ("shape", r"observation of shape \(4,\) at step 5 of episode 3.*shape \(3,\)"),
+    ("raise", "step raised RuntimeError: simulator exploded .*step 5 of episode 3"),
+])
+def test_a_misbehaving_environment_stops_an_anchor_naming_episode_and_step(tmp_path, algo, fault, match):
+    """Episodes of 20 steps; the fault at step 5 of the third, inside SB3's own stepping."""
+    from siac.core.errors import EnvironmentFaultError
+    from tests.core.test_reliability import faulty_task
+
+    need("stable_baselines3")
+    spec = tiny(algo, tmp_path, n_envs=1)
+    agent = spec.algorithm.agent_class(faulty_task(fault, episode=3), spec.config(), seed=100, eval_every=1000,
+                                       eval_episodes=1, run_dir=tmp_path / "run", checkpoint_every=1000,
+                                       progress=False)
+    try:
+        with pytest.raises(EnvironmentFaultError, match=match):
+            agent.learn(200)
+    finally:
+        agent.close()
