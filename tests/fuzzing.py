@@ -330,3 +330,81 @@ def cases(draw, algos: tuple[str, ...] = ALGOS, one_in: int = 8) -> Case:
     options = _draw_values(draw, FIELDS[algo], 4, one_in)
     settings = _draw_values(draw, SETTINGS, 3, one_in)
     return Case(algo, preset, preset_valid, options, settings)
+
+
+# -- siac bench ---------------------------------------------------------------------------------------------
+#: Arms drawn for ``siac bench --algos`` (every one starts its updates by 20,000 samplings, the least total drawn).
+BENCH_ALGOS = ("siac", "iac", "sac", "td3", "ppo", "a2c")
+BENCH_ENVS = ("Pendulum-v1", "LunarLanderContinuous", "MountainCarContinuous-v0")
+DRIVER_DEFAULTS = {"heartbeat": 30.0, "stale_after": 600.0}
+
+
+def _names(options: tuple[str, ...], bad: list[str]) -> Domain:
+    """Comma-separated distinct names of ``options``; invalid: an unknown one, a repeated one, or none."""
+    valid = st.lists(st.sampled_from(options), min_size=1, max_size=3, unique=True).map(",".join)
+    repeated = st.sampled_from(options).map(lambda name: f"{name},{name}")
+    return Domain(valid, st.sampled_from(bad) | repeated | st.just(","))
+
+
+def _seed_lists() -> Domain:
+    """A range a-b (a <= b), or distinct seeds; invalid: words, negatives, a falling range, a seed twice."""
+    ranges = st.tuples(st.integers(0, 500), st.integers(0, 20)).map(lambda t: f"{t[0]}-{t[0] + t[1]}")
+    lists = st.lists(st.integers(0, 500), min_size=1, max_size=4, unique=True).map(lambda s: ",".join(map(str, s)))
+    invalid = st.sampled_from(["x", "-1", "3-1", "0,0", "1,,2", ""])
+    return Domain(ranges | lists, invalid)
+
+
+BENCH_OPTIONS: dict[str, Domain] = dict(
+    eval_every=integer(1, 10**6), eval_episodes=integer(1, 1000), target=real(),
+    checkpoint_every=integer(1, 10**6), workers=integer(1, 64), retries=integer(0, 10),
+    heartbeat=real(0, lo_open=True), stale_after=real(0, lo_open=True),
+)
+
+
+@dataclass(frozen=True)
+class BenchCase:
+    """A ``siac bench --dry-run`` command line: the grid (algorithms, tasks, seeds, total samplings), driver
+    and protocol options and the backend, each value valid or not."""
+
+    grid: dict[str, tuple[Any, bool]]
+    options: dict[str, tuple[Any, bool]]
+    backend: tuple[str | None, str | None, bool]  # --backend, --address, whether the pair is valid
+
+    @property
+    def valid(self) -> bool:
+        if not all(ok for _, ok in [*self.grid.values(), *self.options.values()]) or not self.backend[2]:
+            return False
+        driver = {**DRIVER_DEFAULTS, **{k: v for k, (v, _) in self.options.items() if k in DRIVER_DEFAULTS}}
+        return driver["stale_after"] > driver["heartbeat"]
+
+    def argv(self) -> list[str]:
+        args = ["bench", "--dry-run"]
+        for name, (value, _) in [*self.grid.items(), *self.options.items()]:
+            args += tokens(name, value, False)
+        backend, address, _ = self.backend
+        if backend is not None:
+            args += ["--backend", backend]
+        if address is not None:
+            args += ["--address", address]
+        return args
+
+
+@st.composite
+def bench_cases(draw, one_in: int = 6) -> BenchCase:
+    """A grid whose four parts are each invalid about once in ``one_in``, up to three further options, and a
+    backend: local alone (valid), ray with a well-formed address (valid) or any other pairing (invalid)."""
+    domains = {"algos": _names(BENCH_ALGOS, ["nope", "sac3", "SIAC"]),
+               "envs": _names(BENCH_ENVS, ["NoSuchEnv-v9", "pendulum"]),
+               "seeds": _seed_lists(),
+               # below 20,000 an arm's warm-up may not fit: only non-positive totals are drawn as invalid
+               "total_steps": Domain(st.integers(20_000, 10**7), integer(1, 10**7).invalid)}
+    grid = {}
+    for name, domain in domains.items():
+        ok = _valid(draw, one_in)
+        grid[name] = (draw(domain.valid if ok else domain.invalid), ok)
+    options = _draw_values(draw, BENCH_OPTIONS, 3, one_in)
+    backend = draw(st.sampled_from([
+        (None, None, True), ("local", None, True), ("ray", "127.0.0.1:6379", True), ("ray", "ray://head:10001", True),
+        ("ray", None, False), (None, "127.0.0.1:6379", False), ("ray", "nowhere", False), ("ray", "host:0", False),
+    ]))
+    return BenchCase(grid, options, backend)

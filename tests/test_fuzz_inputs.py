@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 
 from siac.cli import main
 from siac.core.errors import ConfigError
-from tests.fuzzing import ALGOS, Case, cases
+from tests.fuzzing import ALGOS, Case, bench_cases, cases
 
 # "ci" (CI=true): the same examples on every run; "dev": fresh ones each time.
 settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True,
@@ -113,3 +113,20 @@ def test_the_oracle_covers_every_algorithm_and_every_field():
     for name, entry in ALGORITHMS.items():
         fields = {f.name for f in dataclasses.fields(entry.config_class)} - {"base", "zoo_source"}  # set by presets
         assert fields == set(FIELDS[name]), name
+
+
+@settings(max_examples=150)
+@given(case=bench_cases())
+def test_siac_bench_accepts_valid_input_and_refuses_invalid_input_in_one_line(case, tmp_path, capsys):
+    """``siac bench --dry-run`` checks the grid and the driver's options as a bench would before its first run:
+    a valid case lists its runs (exit 0), an invalid one is one ``error:`` line and exit 2; neither writes."""
+    out = tmp_path / "grid"
+    argv = [*case.argv(), "--out", str(out)]
+    code = main(argv)
+    captured = capsys.readouterr()
+    if case.valid:
+        assert code == 0, (argv, captured.err)
+    else:
+        assert code == 2, (argv, captured.out, captured.err)
+        assert captured.err.count("\n") == 1 and captured.err.startswith("error: "), (argv, captured.err)
+    assert not (out / "runs").exists()

@@ -13,6 +13,7 @@ finished one.
 from __future__ import annotations
 
 import argparse
+import math
 import multiprocessing
 import os
 import sys
@@ -83,6 +84,33 @@ def work(directory: str, key: str, claimant: int, heartbeat_s: float, max_failur
 BACKENDS = ("local", "ray")
 
 
+def check_driver_options(*, workers: int | None, retries: int, stale_after_s: float, heartbeat_s: float,
+                         backend: str, address: str | None) -> None:
+    """Raise a one-line :class:`UserError` for a driver setting that cannot work (``--dry-run`` checks them too):
+    workers below 1, negative retries, a heartbeat or stale time that is not a positive finite number, a stale
+    time not above the heartbeat, an unknown backend, or an address that is missing, malformed or given
+    without the ray backend."""
+    if workers is not None and workers < 1:
+        raise UserError(f"--workers must be at least 1, got {workers}")
+    if retries < 0:
+        raise UserError(f"--retries must be at least 0, got {retries}")
+    for option, value in (("--heartbeat", heartbeat_s), ("--stale-after", stale_after_s)):
+        if not (math.isfinite(value) and value > 0):
+            raise UserError(f"{option} must be a positive number of seconds, got {value}")
+    if stale_after_s <= heartbeat_s:
+        raise UserError(f"--stale-after ({stale_after_s} s) must be above --heartbeat ({heartbeat_s} s)")
+    if backend not in BACKENDS:
+        raise UserError(f"--backend {backend!r}: choose one of {', '.join(BACKENDS)}")
+    if backend == "ray" and address is None:
+        raise UserError("--backend ray needs --address HOST:PORT, the address of a running Ray cluster")
+    if backend == "local" and address is not None:
+        raise UserError("--address is the Ray cluster's: give it with --backend ray")
+    if address is not None:
+        from siac.bench import ray_backend
+
+        ray_backend.parse_address(address)  # a malformed address is bad input whether or not ray is installed
+
+
 def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries: int = 1,
              stale_after_s: float = 600.0, heartbeat_s: float = 30.0, poll_s: float = 2.0,
              stream: TextIO | None = None, backend: str = "local", address: str | None = None) -> int:
@@ -95,21 +123,14 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
         UserError: the grid is invalid, the directory holds another grid, or the Ray cluster cannot be
             reached (before any run starts).
     """
-    if (workers is not None and workers < 1) or retries < 0 or heartbeat_s <= 0 or stale_after_s <= heartbeat_s:
-        raise UserError("--workers must be >= 1, --retries >= 0 and --stale-after above --heartbeat")
-    if backend not in BACKENDS:
-        raise UserError(f"--backend {backend!r}: choose one of {', '.join(BACKENDS)}")
-    if backend == "ray" and address is None:
-        raise UserError("--backend ray needs --address HOST:PORT, the address of a running Ray cluster")
-    if backend == "local" and address is not None:
-        raise UserError("--address is the Ray cluster's: give it with --backend ray")
+    check_driver_options(workers=workers, retries=retries, stale_after_s=stale_after_s, heartbeat_s=heartbeat_s,
+                         backend=backend, address=address)
     stream = sys.stderr if stream is None else stream
     directory = Path(directory).resolve()
     runs = grid.validate(directory)
     if backend == "ray":
         from siac.bench import ray_backend
 
-        ray_backend.parse_address(address)  # a malformed address is bad input whether or not ray is installed
         ray_backend.require_ray()
         ray_backend.check_address(address)
         with Store(directory, create=True) as store:
@@ -354,6 +375,23 @@ class OneLineParser(argparse.ArgumentParser):
         raise UserError(f"{self.prog}: {message}")
 
 
+def _attach_negative_numbers(argv: list[str]) -> list[str]:
+    """``--option -1e3`` as ``--option=-1e3``: argparse takes a negative number written with an exponent for an
+    option of its own and refuses it."""
+    out: list[str] = []
+    for token in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and token.startswith("-"):
+            try:
+                float(token)
+            except ValueError:
+                pass
+            else:
+                out[-1] = f"{out[-1]}={token}"
+                continue
+        out.append(token)
+    return out
+
+
 def main(argv: list[str]) -> int:
     if argv and argv[0] == "status":
         if len(argv) != 2:
@@ -366,7 +404,7 @@ def main(argv: list[str]) -> int:
         return adopt(Path(argv[1]), [Path(p) for p in argv[2:]])
     parser = _parser()
     parser.__class__ = OneLineParser
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_attach_negative_numbers(argv))
     protocol = {"eval_every": args.eval_every, "eval_episodes": args.eval_episodes, "target": args.target,
                 "checkpoint_every": args.checkpoint_every}
     if args.grid is not None:
@@ -380,6 +418,8 @@ def main(argv: list[str]) -> int:
             raise UserError(f"siac bench needs {', '.join(missing)} (or --grid FILE)")
         grid = Grid.from_options(args.algos, args.envs, args.seeds, args.total_steps,
                                  **{k: v for k, v in protocol.items() if v is not None})
+    check_driver_options(workers=args.workers, retries=args.retries, stale_after_s=args.stale_after,
+                         heartbeat_s=args.heartbeat, backend=args.backend, address=args.address)
     if args.dry_run:
         print(plan_text(grid, args.out))
         return 0
@@ -387,4 +427,5 @@ def main(argv: list[str]) -> int:
                     heartbeat_s=args.heartbeat, backend=args.backend, address=args.address)
 
 
-__all__ = ["main", "run_grid", "work", "plan_text", "status_text", "adopt", "protocol_mismatch", "progress_line"]
+__all__ = ["main", "check_driver_options", "run_grid", "work", "plan_text", "status_text", "adopt",
+           "protocol_mismatch", "progress_line"]

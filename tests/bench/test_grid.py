@@ -55,7 +55,14 @@ BASE = ["bench", "--envs", "Pendulum-v1", "--seeds", "0-1", "--total-steps", "50
     (["--algos", "siac", "--seeds", "3-1"], "--seeds '3-1'"),
     (["--algos", "siac", "--seeds", "a"], "--seeds 'a'"),
     (["--algos", "siac", "--total-steps", "500"], "below its warm-up of 1024"),
-    (["--algos", "siac", "--workers", "0"], "--workers must be >= 1"),
+    (["--algos", "siac", "--workers", "0"], "--workers must be at least 1, got 0"),
+    (["--algos", "siac", "--retries", "-1"], "--retries must be at least 0, got -1"),
+    (["--algos", "siac", "--stale-after", "nan"], "--stale-after must be a positive number of seconds, got nan"),
+    (["--algos", "siac", "--heartbeat", "0"], "--heartbeat must be a positive number of seconds, got 0.0"),
+    (["--algos", "siac", "--heartbeat", "60", "--stale-after", "60"], "--stale-after (60.0 s) must be above"),
+    (["--algos", "siac", "--workers", "0", "--dry-run"], "--workers must be at least 1, got 0"),
+    (["--algos", "siac", "--address", "127.0.0.1:6379", "--dry-run"], "--address is the Ray cluster's"),
+    (["--algos", "siac", "--backend", "ray", "--address", "nowhere", "--dry-run"], "--address 'nowhere'"),
     (["--algos", "siac", "--envs", "CartPole-v1"], "task 'CartPole-v1': SIAC needs a continuous Box action space"),
     (["--algos", "sac", "--total-steps", "500"], "arm sac: total_steps 500 is below its warm-up of 1024"),
     (["--algos", "siac", "--seeds", "1,1"], "give each seed once"),
@@ -69,6 +76,12 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(tmp_path, capsys, argv,
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
     assert not (out / "runs").exists()
+
+
+def test_a_negative_target_with_an_exponent_is_a_number(tmp_path, capsys):
+    argv = [*BASE, "--algos", "siac", "--target", "-1.5e2", "--dry-run", "--out", str(tmp_path / "grid")]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert "target -150.0" in capsys.readouterr().out
 
 
 def test_unknown_preset_and_hyperparameter_in_a_grid_file(tmp_path, capsys):
