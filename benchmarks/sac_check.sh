@@ -12,9 +12,8 @@
 #   bash benchmarks/sac_check.sh sb3 [SEED ...]  SB3's seeds only, one after another (default 100-103)
 #   bash benchmarks/sac_check.sh compare         the comparison of finished runs only
 #
-# Cost, one thread each on a 2-core AMD EPYC machine with one other run beside it: our four seeds make about
-# 13 batched updates a second, so about 3.3 hours with the evaluations; two parts of two seeds each, side by
-# side, take less wall time (each part resumes where it stopped).
+# Cost, one thread each on a 2-core AMD EPYC machine with one other run beside it (commit e0948a7): a part of
+# two of our seeds took 2.1-2.2 hours, one SB3 seed 0.75-0.8 hours; each part resumes where it stopped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
