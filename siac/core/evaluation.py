@@ -19,8 +19,7 @@ import gymnasium
 import numpy as np
 
 from siac.core.envs import TaskSpec, env_spaces, make_env
-from siac.core.errors import EnvironmentFaultError
-from siac.core.loop import checked_observation, checked_reward
+from siac.core.loop import checked_observation, checked_reward, environment_raised
 from siac.core.spaces import ObservationSpec
 
 __all__ = ["EvalResult", "Evaluator", "Policy", "record_video"]
@@ -152,8 +151,7 @@ class Evaluator:
             try:
                 return getattr(envs[j], method)(*args, **kwargs)
             except Exception as exc:  # the environment's own code failed
-                raise EnvironmentFaultError(f"the environment's {method} raised {type(exc).__name__}: {exc} (at "
-                                            f"{where(j)})") from exc
+                raise environment_raised(method, exc, f"at {where(j)}") from exc
 
         obs = [checked_observation(guarded(j, "reset", seed=self.seed + episodes[j])[0],
                                    self._obs_spec, "first observation", where(j)) for j in range(len(envs))]

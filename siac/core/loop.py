@@ -73,6 +73,16 @@ def checked_reward(reward: object, where: str) -> float:
     return value
 
 
+def episode_position(step: int, episode: int, reset_seed: int | None) -> str:
+    """Where in training an environment is, as the errors about it say: ``step t of episode i (reset seed s)``."""
+    return f"step {step} of episode {episode} (reset seed {reset_seed})"
+
+
+def environment_raised(method: str, exc: Exception, where: str) -> EnvironmentFaultError:
+    """The error for an exception raised by the environment's own ``method`` (``reset`` or ``step``) ``where``."""
+    return EnvironmentFaultError(f"the environment's {method} raised {type(exc).__name__}: {exc} ({where})")
+
+
 class EnvRunner:
     """Steps one environment, resetting it when an episode ends, and records episode returns.
 
@@ -96,7 +106,7 @@ class EnvRunner:
         self.episode_step = 0  # steps taken in the current episode (not saved: a resumed run starts a new one)
 
     def _where(self) -> str:
-        return f"step {self.episode_step} of episode {self.episodes_started} (reset seed {self.episode_reset_seed})"
+        return episode_position(self.episode_step, self.episodes_started, self.episode_reset_seed)
 
     def _checked_obs(self, obs: object, what: str) -> np.ndarray:
         return checked_observation(obs, self.obs_spec, what, self._where())
@@ -109,9 +119,8 @@ class EnvRunner:
         try:
             obs, _ = self.env.reset(seed=self.episode_reset_seed)
         except Exception as exc:  # the environment's own code failed
-            raise EnvironmentFaultError(f"the environment's reset raised {type(exc).__name__}: {exc} (episode "
-                                        f"{self.episodes_started + 1}, reset seed {self.episode_reset_seed})"
-                                        ) from exc
+            raise environment_raised("reset", exc, f"episode {self.episodes_started + 1}, reset seed "
+                                     f"{self.episode_reset_seed}") from exc
         self.episodes_started += 1
         self.obs = self._checked_obs(obs, "first observation")
         self.episode_return = 0.0
@@ -127,8 +136,7 @@ class EnvRunner:
         try:
             next_obs, reward, terminated, truncated, _ = self.env.step(self.scaler.to_env(action))
         except Exception as exc:  # the environment's own code failed
-            raise EnvironmentFaultError(f"the environment's step raised {type(exc).__name__}: {exc} (at "
-                                        f"{self._where()})") from exc
+            raise environment_raised("step", exc, f"at {self._where()}") from exc
         next_obs = self._checked_obs(next_obs, "observation")
         reward = checked_reward(reward, self._where())
         self.episode_return += reward
@@ -169,15 +177,14 @@ class CheckedEnv(gym.Wrapper):
         self.episode_reset_seed: int | None = None
 
     def _where(self) -> str:
-        return f"step {self.episode_step} of episode {self.episodes_started} (reset seed {self.episode_reset_seed})"
+        return episode_position(self.episode_step, self.episodes_started, self.episode_reset_seed)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self.episode_reset_seed, self.episode_step = seed, 0
         try:
             obs, info = self.env.reset(seed=seed, options=options)
         except Exception as exc:  # the environment's own code failed
-            raise EnvironmentFaultError(f"the environment's reset raised {type(exc).__name__}: {exc} (episode "
-                                        f"{self.episodes_started + 1}, reset seed {seed})") from exc
+            raise environment_raised("reset", exc, f"episode {self.episodes_started + 1}, reset seed {seed}") from exc
         self.episodes_started += 1
         checked_observation(obs, self.obs_spec, "first observation", self._where())
         return obs, info
@@ -187,8 +194,7 @@ class CheckedEnv(gym.Wrapper):
         try:
             obs, reward, terminated, truncated, info = self.env.step(action)
         except Exception as exc:  # the environment's own code failed
-            raise EnvironmentFaultError(f"the environment's step raised {type(exc).__name__}: {exc} (at "
-                                        f"{self._where()})") from exc
+            raise environment_raised("step", exc, f"at {self._where()}") from exc
         checked_observation(obs, self.obs_spec, "observation", self._where())
         checked_reward(reward, self._where())
         return obs, reward, terminated, truncated, info
