@@ -104,14 +104,17 @@ def main(argv: list[str] | None = None) -> int:
         torch.nn.Linear.__init__ = _reached
     scratch = Path(tempfile.mkdtemp(prefix="siac-fuzz-"))
 
+    strategy, check, out = ((cases(), outcome, scratch / "run") if args.command == "train"
+                            else (bench_cases(), bench_outcome, scratch / "grid"))
+
     @hypothesis.seed(args.seed)
     @settings(max_examples=args.examples, deadline=None, database=None, derandomize=False,
               suppress_health_check=list(HealthCheck), phases=[hypothesis.Phase.generate])
-    @given(case=cases() if args.command == "train" else bench_cases())
+    @given(case=strategy)
     def run(case: Case | BenchCase) -> None:
-        counts = per_algo[case.algo if isinstance(case, Case) else "bench"]
+        counts = per_algo[getattr(case, "algo", "bench")]
         counts["valid" if case.valid else "invalid"] += 1
-        problem = outcome(case, scratch / "run") if isinstance(case, Case) else bench_outcome(case, scratch / "grid")
+        problem = check(case, out)
         if problem is not None:
             counts["failures"] += 1
             failures.append(problem)

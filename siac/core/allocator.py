@@ -36,19 +36,6 @@ _M_MMAP_THRESHOLD = -3  # mallopt's parameter number, from glibc's malloc.h
 _last_release = -math.inf
 
 
-@functools.cache
-def _glibc() -> ctypes.CDLL | None:
-    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
-        return None
-    try:
-        libc = ctypes.CDLL("libc.so.6")  # glibc's soname on x86-64 and AArch64; elsewhere no tuning
-        libc.mallopt.argtypes, libc.mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-        libc.malloc_trim.argtypes, libc.malloc_trim.restype = [ctypes.c_size_t], ctypes.c_int
-    except (OSError, AttributeError):
-        return None
-    return libc
-
-
 class HeapInfo(ctypes.Structure):
     """glibc's ``struct mallinfo2`` (glibc 2.33 and later): ``arena`` is the heap's size, ``uordblks`` its
     bytes in use, ``fordblks`` the free bytes inside it and ``hblkhd`` the bytes in blocks of their own
@@ -58,13 +45,25 @@ class HeapInfo(ctypes.Structure):
                 "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
 
 
+@functools.cache
+def _glibc() -> ctypes.CDLL | None:
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return None
+    try:
+        libc = ctypes.CDLL("libc.so.6")  # glibc's soname on x86-64 and AArch64; elsewhere no tuning
+        libc.mallopt.argtypes, libc.mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+        libc.malloc_trim.argtypes, libc.malloc_trim.restype = [ctypes.c_size_t], ctypes.c_int
+        if hasattr(libc, "mallinfo2"):  # glibc 2.33 and later
+            libc.mallinfo2.restype = HeapInfo
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
 def heap_info() -> HeapInfo | None:
     """glibc's reading of its heap now (``mallinfo2``); None outside glibc or before 2.33."""
     libc = _glibc()
-    if libc is None or not hasattr(libc, "mallinfo2"):
-        return None
-    libc.mallinfo2.restype = HeapInfo
-    return libc.mallinfo2()
+    return None if libc is None or not hasattr(libc, "mallinfo2") else libc.mallinfo2()
 
 
 def enabled() -> bool:
