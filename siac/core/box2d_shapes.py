@@ -13,8 +13,9 @@ neither is left. That is safe because Box2D copies the shape into every fixture 
 Python did not own (one read from an existing fixture, for example) is left as it was: Box2D owns it.
 The physics is unchanged: the same seeds and actions give the same trajectories (tests/core/test_box2d_shapes.py).
 
-:func:`siac.core.envs.make_env` calls it for every environment it builds; it does nothing until Box2D has
-been imported, and nothing when the environment variable ``SIAC_BOX2D_SHAPE_FIX`` is ``0``.
+:func:`siac.core.envs.make_env` calls it for every environment it builds, and the agent context for an
+environment instance it is given; it does nothing until Box2D has been imported, and nothing when the
+environment variable ``SIAC_BOX2D_SHAPE_FIX`` is ``0``.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from .box2d_shapes import own_fixture_shapes
 from .checkpoint import load_checkpoint
 from .envs import TaskSpec, env_spaces, make_env, resolve_task, task_from_file
 from .errors import CheckpointError, ConfigError, ObservationError
@@ -81,6 +82,7 @@ class AgentContext:
         self.eval_episodes = int(eval_episodes or self.task.eval_episodes)
         self.progress_enabled, self.tensorboard = progress, tensorboard
         self.env = env if isinstance(env, gym.Env) else make_env(self.task)
+        own_fixture_shapes()  # make_env did it for its own environments; a given one may be Box2D's too
         self.obs_spec, self.act_dim = env_spaces(self.env)
         self.scaler = ActionScaler(self.env.action_space)
         self.eval_seed = int(np.random.SeedSequence([self.seed, 7919]).generate_state(1)[0]) % 2**31

@@ -86,6 +86,19 @@ def test_make_env_puts_the_fix_in_place():
     assert result.stdout.split() == ["False", "True"]
 
 
+def test_an_agent_given_an_environment_instance_puts_the_fix_in_place():
+    check = ("import Box2D, gymnasium\n"
+             "from siac import SIAC, SIACConfig\n"
+             "env = gymnasium.make('LunarLanderContinuous-v3')\n"
+             "SIAC(env, SIACConfig(width=16, mixed_exploration=False), progress=False).close()\n"
+             "shape = Box2D.b2PolygonShape(box=(1, 2)); Box2D.b2FixtureDef(shape=shape); print(shape.thisown)\n")
+    environment = {**os.environ, "PYTHONPATH": str(REPO)}
+    environment.pop(DISABLE_VARIABLE, None)
+    result = subprocess.run([sys.executable, "-c", check], env=environment, capture_output=True, text=True,
+                            timeout=120, check=True)
+    assert result.stdout.split()[-1:] == ["True"], result.stdout
+
+
 def test_a_shape_lives_as_long_as_its_definition_and_no_longer():
     assert own_fixture_shapes()
     shape = Box2D.b2PolygonShape(box=(1, 2))
