@@ -26,7 +26,9 @@
 #   grid                                                   55     (~28 h with two workers; 37 core-h without CrossQ)
 # SIAC's stretch costs 2.2-3.1x what its committed runs took per sampling, so the contention inflates these
 # figures about that much; CrossQ scaled alike stays under 4 core-hours per seed, hence it is in the grid
-# (last, so the other arms are claimed first).
+# (last, so the other arms are claimed first). SIAC's five seeds train in one worker process
+# (seeds_per_process: 5 in the grid), which docs/performance.md measured at about 0.79x the time of
+# separate runs for four seeds on this CPU (1.26x the samplings/s); the other worker takes the other arms.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"

@@ -1,5 +1,6 @@
 # The paper's Fig. 8 on LunarLanderContinuous: sample complexity to the target (200) under one protocol,
-# 200,000 samplings, an evaluation of 100 episodes every 10,000. Run it with benchmarks/fig8.sh.
+# 200,000 samplings, an evaluation of 100 episodes every 10,000. Run it with benchmarks/fig8.sh. SIAC's five
+# seeds train together in one worker process (batched acting and updates).
 envs: [LunarLanderContinuous-v3]
 seeds: 0-2
 total_steps: 200000
@@ -7,7 +8,7 @@ eval_every: 10000
 eval_episodes: 100
 checkpoint_every: 10000
 arms:
-  - {algo: siac, preset: l5, name: siac-l5, seeds: 0-4}
+  - {algo: siac, preset: l5, name: siac-l5, seeds: 0-4, seeds_per_process: 5}
   - {algo: sb3-sac, preset: zoo, name: sb3-sac-zoo, seeds: 0-4}
   - {algo: sb3-sac, preset: table-iv-a, name: sb3-sac-table-iv-a}
   - {algo: sb3-td3, preset: zoo, name: sb3-td3-zoo}

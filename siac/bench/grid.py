@@ -14,9 +14,15 @@ A grid comes from the command line (``--algos siac,sac --envs ... --seeds 0-4``)
       - {algo: siac, preset: l5}
       - {algo: sb3-sac, preset: zoo, name: sb3-sac-zoo}
       - {algo: ppo, overrides: {hidden_sizes: [64, 64]}, seeds: 0-2}
+      - {algo: siac, preset: l4, seeds: 0-4, seeds_per_process: 5}
 
 An arm's name (default: its algorithm) names its runs' directories, DIR/runs/<arm>/<env>/seed<s>; an arm's
-``seeds`` replace the grid's for that arm (so that costly arms can run fewer seeds).
+``seeds`` replace the grid's for that arm (so that costly arms can run fewer seeds). ``seeds_per_process``
+(default 1) trains that many of the arm's seeds on one task together in one worker process (in the order
+given, the last group taking the rest), as ``siac train --seeds`` does: the off-policy algorithms (SIAC,
+IAC, SAC, TD3) then act and update the seeds batched, which for SIAC on one CPU core took about three
+quarters of the time of separate runs (docs/performance.md); the others train a group's seeds one after
+another. Each seed is still its own run: its own run directory, row in the results store and result.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from siac.run import RunSpec
 PROTOCOL_DEFAULTS: dict[str, Any] = {"eval_every": 10_000, "eval_episodes": None, "target": None,
                                      "checkpoint_every": 10_000}
 _GRID_KEYS = {"arms", "envs", "seeds", "total_steps", *PROTOCOL_DEFAULTS}
-_ARM_KEYS = {"algo", "preset", "name", "overrides", "seeds"}
+_ARM_KEYS = {"algo", "preset", "name", "overrides", "seeds", "seeds_per_process"}
 
 
 def parse_seeds(text: str | int | list) -> tuple[int, ...]:
@@ -72,23 +78,34 @@ class Arm:
     preset: str | None = None
     overrides: tuple[tuple[str, Any], ...] = ()
     seeds: tuple[int, ...] | None = None  # None: the grid's
+    seeds_per_process: int = 1
 
     def as_dict(self) -> dict[str, Any]:
         fields = {"name": self.name, "algo": self.algo, "preset": self.preset,
                   "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in self.overrides}}
-        # only where given, so that a grid without per-arm seeds keeps the definition its store recorded
-        return fields if self.seeds is None else {**fields, "seeds": list(self.seeds)}
+        # only where given, so that a grid without them keeps the definition its store recorded
+        if self.seeds is not None:
+            fields["seeds"] = list(self.seeds)
+        if self.seeds_per_process != 1:
+            fields["seeds_per_process"] = self.seeds_per_process
+        return fields
 
 
 @dataclass(frozen=True)
 class GridRun:
-    """One run of a grid: its key (arm/env/seed<s>) and its spec."""
+    """One run of a grid: its key (arm/env/seed<s>), its spec, and its group: the runs one worker process
+    trains together (its own key where the arm trains one seed per process)."""
 
     key: str
     arm: str
     env: str
     seed: int
     spec: RunSpec
+    group: str
+
+    def store_row(self) -> tuple[str, str, str, int, str, str, str]:
+        """The run as the results store records it (see :meth:`siac.bench.store.Store.initialise`)."""
+        return self.key, self.arm, self.env, self.seed, spec_to_json(self.spec), str(self.spec.out), self.group
 
 
 @dataclass(frozen=True)
@@ -161,8 +178,12 @@ class Grid:
                 seeds = None if raw.get("seeds") is None else parse_seeds(raw["seeds"])
             except UserError as exc:
                 raise UserError(f"{source}: arm {name}: {exc}") from None
+            together = raw.get("seeds_per_process", 1)
+            if isinstance(together, bool) or not isinstance(together, int) or together < 1:
+                raise UserError(f"{source}: arm {name}: seeds_per_process must be a positive integer, "
+                                f"got {together!r}")
             arms.append(Arm(name, str(raw["algo"]), raw.get("preset"),
-                            tuple(sorted((str(k), _tuplify(v)) for k, v in overrides.items())), seeds))
+                            tuple(sorted((str(k), _tuplify(v)) for k, v in overrides.items())), seeds, together))
         names = [a.name for a in arms]
         duplicated = sorted({n for n in names if names.count(n) > 1})
         if duplicated:
@@ -180,21 +201,28 @@ class Grid:
         return json.dumps(self.definition(), sort_keys=True)
 
     def runs(self, directory: Path) -> list[GridRun]:
-        """Every run of the grid, arm by arm, env by env, seed by seed, each in DIR/runs/<arm>/<env>/seed<s>.
+        """Every run of the grid, arm by arm, env by env, seed by seed, each in DIR/runs/<arm>/<env>/seed<s>;
+        an arm's seeds on one task in groups of its ``seeds_per_process`` (a group of several named
+        <arm>/<env>/seeds<s>,<s>,...).
 
         Raises:
             UserError: an unknown algorithm or preset (from the spec).
         """
         runs = []
         for arm in self.arms:
+            seeds = arm.seeds or self.seeds
             for env in self.envs:
-                for seed in arm.seeds or self.seeds:
-                    out = Path(directory) / "runs" / arm.name / _path_component(env) / f"seed{seed}"
-                    spec = RunSpec(env=env, algo=arm.algo, preset=arm.preset, overrides=arm.overrides, seed=seed,
-                                   total_steps=self.total_steps, eval_every=self.eval_every,
-                                   eval_episodes=self.eval_episodes, target=self.target,
-                                   checkpoint_every=self.checkpoint_every, progress=False, threads=1, out=out)
-                    runs.append(GridRun(f"{arm.name}/{env}/seed{seed}", arm.name, env, seed, spec))
+                for start in range(0, len(seeds), arm.seeds_per_process):
+                    chunk = seeds[start:start + arm.seeds_per_process]
+                    group = (f"{arm.name}/{env}/seed{chunk[0]}" if len(chunk) == 1
+                             else f"{arm.name}/{env}/seeds{','.join(map(str, chunk))}")
+                    for seed in chunk:
+                        out = Path(directory) / "runs" / arm.name / _path_component(env) / f"seed{seed}"
+                        spec = RunSpec(env=env, algo=arm.algo, preset=arm.preset, overrides=arm.overrides,
+                                       seed=seed, total_steps=self.total_steps, eval_every=self.eval_every,
+                                       eval_episodes=self.eval_episodes, target=self.target,
+                                       checkpoint_every=self.checkpoint_every, progress=False, threads=1, out=out)
+                        runs.append(GridRun(f"{arm.name}/{env}/seed{seed}", arm.name, env, seed, spec, group))
         return runs
 
     def validate(self, directory: Path) -> list[GridRun]:

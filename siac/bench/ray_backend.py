@@ -1,10 +1,11 @@
 """``siac bench --backend ray --address HOST:PORT``: the grid's runs as Ray tasks on a running Ray cluster.
 
 The driver (the bench process) connects to the cluster, claims runs in the results store as the local
-backend does, and submits one task per run, declaring one CPU (and one GPU for a run on ``cuda``). A task
-calls :func:`siac.run.train` on the run's spec in a Ray worker process and returns the run's summary; the
-driver alone writes the results store: it marks the run running, refreshes the heartbeats of every run in
-flight, and records the summary, or the crash, when the task ends. A task is never retried by Ray itself
+backend does, and submits one task per claimed group (one run, or the seeds an arm trains together in one
+process), declaring one CPU (and one GPU for runs on ``cuda``). A task trains the group's runs in a Ray
+worker process and returns their summaries; the driver alone writes the results store: it marks the runs
+running, refreshes the heartbeats of every run in flight, and records each summary, or the crash, when the
+task ends. A task is never retried by Ray itself
 (``max_retries=0``): a crash (the training raised, or its worker process died) counts as one of the run's
 failures in the store, and the run is claimed again, up to ``--retries`` times, as with local workers.
 
@@ -88,24 +89,18 @@ def connect(address: str) -> Any:
     return ray
 
 
-def train_remote(spec_json: str, key: str, log: str) -> dict[str, Any]:
-    """The body of one Ray task: train (or resume) the run and return its summary; its output goes to
-    ``log``. A run directory that has finished already is not trained again."""
+def train_remote(spec_jsons: list[str], keys: list[str], log: str) -> list[dict[str, Any]]:
+    """The body of one Ray task: train (or resume) the runs of one group together and return their
+    summaries; the output goes to ``log``. A run directory that has finished already is not trained again."""
     import torch
 
-    from siac.run import train
+    from siac.bench.runner import train_group
 
     torch.set_num_threads(1)
-    spec = spec_from_json(spec_json)
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a") as handle, contextlib.redirect_stdout(handle), contextlib.redirect_stderr(handle):
-        record = RunDirectory(spec.out).load()
-        budget = (record.config or {}).get("total_steps")
-        if record.status is RunStatus.FINISHED and isinstance(budget, int) and budget >= spec.total_steps:
-            return record.summary
-        print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} training {key} (pid {os.getpid()} on {socket.gethostname()}, "
-              f"ray)", flush=True)
-        return train(spec)
+        return train_group([spec_from_json(s) for s in spec_jsons],
+                           f"{', '.join(keys)} (pid {os.getpid()} on {socket.gethostname()}, ray)")
 
 
 def _reason(exc: BaseException) -> str:
@@ -123,33 +118,36 @@ def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_f
     pid = os.getpid()
     if workers is None:  # as many runs at once as the cluster has CPUs
         workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    from siac.bench.runner import log_path
+
     remote = ray.remote(train_remote)
     logs = directory / "logs"
     logs.mkdir(exist_ok=True)
-    in_flight: dict[Any, str] = {}
+    in_flight: dict[Any, list[str]] = {}
     display, beat_at = ProgressDisplay(stream), time.monotonic()
     try:
         while True:
             while len(in_flight) < workers:
-                row = store.claim(stale_after_s, max_failures, pid=pid)
-                if row is None:
+                rows = store.claim(stale_after_s, max_failures, pid=pid)
+                if not rows:
                     break
-                if not store.start(row.key, pid, pid):
+                rows = [r for r in rows if store.start(r.key, pid, pid)]
+                if not rows:
                     continue
-                spec = spec_from_json(row.spec)
-                gpus = 1 if spec.device.startswith("cuda") else 0
-                log = logs / f"{row.key.replace('/', '__')}.log"
-                ref = remote.options(num_cpus=1, num_gpus=gpus, max_retries=0, name=row.key).remote(
-                    row.spec, row.key, str(log))
-                in_flight[ref] = row.key
+                keys = [r.key for r in rows]
+                gpus = 1 if spec_from_json(rows[0].spec).device.startswith("cuda") else 0
+                ref = remote.options(num_cpus=1, num_gpus=gpus, max_retries=0, name=rows[0].group).remote(
+                    [r.spec for r in rows], keys, str(log_path(logs, rows[0].group)))
+                in_flight[ref] = keys
             if time.monotonic() - beat_at >= heartbeat_s:
-                for key in in_flight.values():
-                    store.heartbeat(key, pid)
+                for keys in in_flight.values():
+                    for key in keys:
+                        store.heartbeat(key, pid)
                 beat_at = time.monotonic()
             ready = ray.wait(list(in_flight), num_returns=1, timeout=poll_s)[0] if in_flight else []
             for ref in ready:
-                key = in_flight.pop(ref)
-                _record(store, ray, ref, key, pid, max_failures)
+                keys = in_flight.pop(ref)
+                _record(store, ray, ref, keys, pid, max_failures)
             display.show(store, workers, stale_after_s)
             if not in_flight:
                 if all(r.status in ("finished", "failed") for r in store.rows()):
@@ -160,25 +158,28 @@ def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_f
             ray.cancel(ref)  # a KeyboardInterrupt in the task: the run saves its checkpoint
         with contextlib.suppress(Exception):
             ray.wait(list(in_flight), num_returns=len(in_flight), timeout=60)
-        for key in in_flight.values():
-            store.release(key, pid)
+        for keys in in_flight.values():
+            for key in keys:
+                store.release(key, pid)
         return interrupted(stream)
     return outcome(store, stream)
 
 
-def _record(store: Store, ray: Any, ref: Any, key: str, pid: int, max_failures: int) -> None:
-    """Record the end of one task: the summary, or the crash as one of the run's failures."""
+def _record(store: Store, ray: Any, ref: Any, keys: list[str], pid: int, max_failures: int) -> None:
+    """Record the end of one task: each run's summary, or the crash as one of each run's failures."""
     try:
-        summary = ray.get(ref)
-    except Exception as exc:  # every way a task can end without a result is a failure of the run
-        store.fail(key, pid, _reason(exc), max_failures)
+        summaries = ray.get(ref)
+    except Exception as exc:  # every way a task can end without a result is a failure of its runs
+        for key in keys:
+            store.fail(key, pid, _reason(exc), max_failures)
         return
-    spec = spec_from_json(store.row(key).spec)
-    if RunDirectory(spec.out).load().status is not RunStatus.FINISHED:
-        store.fail(key, pid, f"the task finished but {spec.out} is not a finished run here: the Ray workers need "
-                   "the grid directory on storage shared with the driver", max_failures)
-        return
-    store.finish(key, pid, summary, summary.get("wall_time_s"))
+    for key, summary in zip(keys, summaries, strict=True):
+        spec = spec_from_json(store.row(key).spec)
+        if RunDirectory(spec.out).load().status is not RunStatus.FINISHED:
+            store.fail(key, pid, f"the task finished but {spec.out} is not a finished run here: the Ray workers "
+                       "need the grid directory on storage shared with the driver", max_failures)
+            continue
+        store.finish(key, pid, summary, summary.get("wall_time_s"))
 
 
 __all__ = ["INSTALL_HINT", "MissingRayError", "check_address", "connect", "drive", "parse_address", "require_ray",

@@ -2,12 +2,12 @@
 cluster: :mod:`siac.bench.ray_backend`), resumably; ``siac bench status`` and ``siac bench adopt``.
 
 The bench process (the driver) validates the grid, records it in the results store (see
-:mod:`siac.bench.store`), then keeps up to ``--workers`` worker processes busy: it claims a run, spawns a
-process (one torch thread) that takes the claim over, refreshes its heartbeat and calls
-:func:`siac.run.train` on the run's spec, which resumes the run directory from its checkpoint where there
-is one. The worker records the result itself, so a worker outlives a killed driver and still records its
-run. Killed at any moment and started again, a bench resumes every unfinished run and never touches a
-finished one.
+:mod:`siac.bench.store`), then keeps up to ``--workers`` worker processes busy: it claims a run (with the
+other runs of its group, where the arm trains several seeds per process), spawns a process (one torch
+thread) that takes the claims over, refreshes their heartbeats and calls :func:`siac.run.train_seeds` on
+the runs' specs, which resumes each run directory from its checkpoint where there is one. The worker
+records the results itself, so a worker outlives a killed driver and still records its runs. Killed at
+any moment and started again, a bench resumes every unfinished run and never touches a finished one.
 """
 
 from __future__ import annotations
@@ -20,60 +20,82 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from siac.bench.grid import Grid, spec_from_json, spec_to_json
 from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_line
 from siac.bench.store import STATUSES, STORE_NAME, Store
 from siac.core.errors import UserError
 from siac.core.rundir import RunDirectory, RunStatus
+from siac.run import RunSpec
 
 
 # -- the worker ---------------------------------------------------------------------------------------
-def _heartbeats(directory: Path, key: str, pid: int, every_s: float, stop: threading.Event) -> None:
+def _heartbeats(directory: Path, keys: list[str], pid: int, every_s: float, stop: threading.Event) -> None:
     store = Store(directory)
     try:
         while not stop.wait(every_s):
-            store.heartbeat(key, pid)
+            for key in keys:
+                store.heartbeat(key, pid)
     finally:
         store.close()
 
 
-def work(directory: str, key: str, claimant: int, heartbeat_s: float, max_failures: int, log: str) -> None:
-    """Train the run ``key`` of the grid in ``directory`` (a worker process's target)."""
+def already_finished(spec: RunSpec) -> dict[str, Any] | None:
+    """The summary of ``spec``'s run directory where it has finished at the spec's budget or beyond (it
+    finished before its result reached the store: nothing to redo), else None."""
+    record = RunDirectory(spec.out).load()
+    budget = (record.config or {}).get("total_steps")
+    if record.status is RunStatus.FINISHED and isinstance(budget, int) and budget >= spec.total_steps:
+        return record.summary
+    return None
+
+
+def train_group(specs: list[RunSpec], label: str) -> list[dict[str, Any]]:
+    """Train (or resume) runs that differ only in seed together, as ``siac train --seeds`` does, and return
+    their summaries in order; a run that has finished already is not trained again."""
+    from siac.run import train_seeds
+
+    summaries = [already_finished(spec) for spec in specs]
+    todo = [spec for spec, summary in zip(specs, summaries, strict=True) if summary is None]
+    if todo:
+        print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} training {label}", flush=True)
+        trained = iter(train_seeds(todo))
+        summaries = [next(trained) if summary is None else summary for summary in summaries]
+    return summaries
+
+
+def work(directory: str, keys: list[str], claimant: int, heartbeat_s: float, max_failures: int, log: str) -> None:
+    """Train the runs ``keys`` (one group) of the grid in ``directory`` together (a worker process's target)."""
     with open(log, "a") as handle:
         os.dup2(handle.fileno(), 1)
         os.dup2(handle.fileno(), 2)
     import torch
 
-    from siac.run import train
-
     torch.set_num_threads(1)
     pid, store = os.getpid(), Store(Path(directory))
-    if not store.start(key, claimant, pid):
+    keys = [key for key in keys if store.start(key, claimant, pid)]
+    if not keys:
         return
     stop = threading.Event()
-    beat = threading.Thread(target=_heartbeats, args=(Path(directory), key, pid, heartbeat_s, stop), daemon=True)
+    beat = threading.Thread(target=_heartbeats, args=(Path(directory), keys, pid, heartbeat_s, stop), daemon=True)
     beat.start()
     try:
-        spec = spec_from_json(store.row(key).spec)
-        record = RunDirectory(spec.out).load()
-        budget = (record.config or {}).get("total_steps")
         started = time.monotonic()
-        if record.status is RunStatus.FINISHED and isinstance(budget, int) and budget >= spec.total_steps:
-            summary = record.summary  # finished before its result reached the store: nothing to redo
-        else:
-            print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} training {key} (pid {pid})", flush=True)
-            summary = train(spec)
-        store.finish(key, pid, summary, summary.get("wall_time_s", time.monotonic() - started))
+        summaries = train_group([spec_from_json(store.row(key).spec) for key in keys],
+                                f"{', '.join(keys)} (pid {pid})")
+        for key, summary in zip(keys, summaries, strict=True):
+            store.finish(key, pid, summary, summary.get("wall_time_s", time.monotonic() - started))
     except KeyboardInterrupt:
-        store.release(key, pid)
+        for key in keys:
+            store.release(key, pid)
         raise SystemExit(130) from None
     except BaseException as exc:
         import traceback
 
         traceback.print_exc()
-        store.fail(key, pid, f"{type(exc).__name__}: {exc}".splitlines()[0][:500], max_failures)
+        for key in keys:
+            store.fail(key, pid, f"{type(exc).__name__}: {exc}".splitlines()[0][:500], max_failures)
         raise SystemExit(1) from None
     finally:
         stop.set()
@@ -134,8 +156,7 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
         ray_backend.require_ray()
         ray_backend.check_address(address)
         with Store(directory, create=True) as store:
-            store.initialise(grid.definition_json(),
-                             [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec), str(r.spec.out)) for r in runs])
+            store.initialise(grid.definition_json(), [r.store_row() for r in runs])
         ray = ray_backend.connect(address)
         try:
             with Store(directory) as store:
@@ -145,8 +166,7 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
         finally:
             ray.shutdown()
     with Store(directory, create=True) as store:
-        store.initialise(grid.definition_json(),
-                         [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec), str(r.spec.out)) for r in runs])
+        store.initialise(grid.definition_json(), [r.store_row() for r in runs])
         return _drive(store, directory, workers or 1, retries + 1, stale_after_s, heartbeat_s, poll_s, stream)
 
 
@@ -156,25 +176,27 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
     os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the workers
     logs = directory / "logs"
     logs.mkdir(exist_ok=True)
-    active: dict[str, multiprocessing.process.BaseProcess] = {}
+    active: dict[tuple[str, ...], multiprocessing.process.BaseProcess] = {}
     display = ProgressDisplay(stream)
     try:
         while True:
-            for key, process in list(active.items()):
+            for keys, process in list(active.items()):
                 if process.exitcode is not None:
-                    del active[key]
+                    del active[keys]
                     if process.exitcode != 0:
-                        store.fail(key, process.pid, f"worker process exited with code {process.exitcode}",
-                                   max_failures)
+                        for key in keys:
+                            store.fail(key, process.pid, f"worker process exited with code {process.exitcode}",
+                                       max_failures)
             while len(active) < workers:
-                row = store.claim(stale_after_s, max_failures)
-                if row is None:
+                rows = store.claim(stale_after_s, max_failures)
+                if not rows:
                     break
-                log = logs / f"{row.key.replace('/', '__')}.log"
-                process = context.Process(target=work, args=(str(directory), row.key, os.getpid(), heartbeat_s,
-                                                             max_failures, str(log)), daemon=False)
+                keys = tuple(r.key for r in rows)
+                process = context.Process(target=work, args=(str(directory), list(keys), os.getpid(), heartbeat_s,
+                                                             max_failures, str(log_path(logs, rows[0].group))),
+                                          daemon=False)
                 process.start()
-                active[row.key] = process
+                active[keys] = process
             display.show(store, workers, stale_after_s)
             rows = store.rows()
             if not active and all(r.status in ("finished", "failed") for r in rows):
@@ -185,6 +207,11 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
             process.join(timeout=60)  # each worker saves its checkpoint and gives its claim back
         return interrupted(stream)
     return outcome(store, stream)
+
+
+def log_path(logs: Path, group: str) -> Path:
+    """The log file of the worker that trains ``group`` (its runs' output, attempt after attempt)."""
+    return logs / f"{group.replace('/', '__')}.log"
 
 
 def plan_text(grid: Grid, directory: Path) -> str:
@@ -218,6 +245,7 @@ def plan_text(grid: Grid, directory: Path) -> str:
         members = [r for r in runs if r.arm == arm.name]
         seeds = sorted({r.seed for r in members})
         lines.append(f"{arm.name:<20} {arm.algo} ({members[0].spec.preset}) seeds {','.join(map(str, seeds))}"
+                     + (f", {arm.seeds_per_process} per process" if arm.seeds_per_process > 1 else "")
                      + (f" overrides {dict(arm.overrides)}" if arm.overrides else ""))
     lines.append("")
     lines += [f"{r.key:<52} {statuses.get(r.key, 'pending'):<9} {r.spec.out}" for r in runs]

@@ -13,12 +13,14 @@ Schema::
          failure TEXT,                -- the last crash's reason
          summary TEXT,                -- summary.json's contents, once finished
          pid INTEGER, host TEXT, heartbeat REAL,   -- the claim: who holds the run, and when it last said so
-         wall_time_s REAL, updated REAL)
+         wall_time_s REAL, updated REAL,
+         grp TEXT)                    -- the runs one worker trains together (NULL: the run alone)
 
 Claim protocol: a claim is taken in one ``BEGIN IMMEDIATE`` transaction (one writer at a time), which picks
-a pending run or one whose claim is stale and marks it ``claimed`` with the claimant's pid, host and a fresh
-heartbeat; so two processes never hold one run. The worker that trains the run takes the claim over
-(``running``, its own pid) and refreshes the heartbeat periodically. A claim is stale when its heartbeat is
+a pending run or one whose claim is stale, with every other claimable run of its group, and marks them
+``claimed`` with the claimant's pid, host and a fresh heartbeat; so two processes never hold one run. The
+worker that trains the runs takes the claims over (``running``, its own pid) and refreshes their heartbeats
+periodically. A claim is stale when its heartbeat is
 older than the stale timeout or its pid is dead on this host; reclaiming it does not count as a failure
 (the run resumes from its checkpoint). A crash (the training raised, or its worker process died while the
 bench that started it was watching) counts as a failure: the run goes back to pending until it has failed
@@ -51,7 +53,7 @@ CREATE TABLE IF NOT EXISTS runs (
     key TEXT PRIMARY KEY, arm TEXT NOT NULL, env TEXT NOT NULL, seed INTEGER NOT NULL, spec TEXT NOT NULL,
     run_dir TEXT NOT NULL, status TEXT NOT NULL DEFAULT 'pending', attempts INTEGER NOT NULL DEFAULT 0,
     failures INTEGER NOT NULL DEFAULT 0, failure TEXT, summary TEXT, pid INTEGER, host TEXT, heartbeat REAL,
-    wall_time_s REAL, updated REAL);
+    wall_time_s REAL, updated REAL, grp TEXT);
 """
 
 
@@ -88,6 +90,7 @@ class RunRow:
     host: str | None
     heartbeat: float | None
     wall_time_s: float | None
+    group: str
 
     def stale(self, timeout_s: float, now: float | None = None) -> bool:
         """Whether this row's claim may be taken over: active, and no heartbeat for ``timeout_s`` or a dead pid
@@ -117,6 +120,9 @@ class Store:
         with self.transaction():
             for statement in filter(None, (s.strip() for s in _SCHEMA.split(";"))):
                 self._db.execute(statement)
+            columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
+            if "grp" not in columns:  # a store written before runs had groups: each run is its own
+                self._db.execute("ALTER TABLE runs ADD COLUMN grp TEXT")
 
     def close(self) -> None:
         self._db.close()
@@ -143,9 +149,9 @@ class Store:
         row = self._db.execute("SELECT definition FROM grid WHERE id = 1").fetchone()
         return None if row is None else json.loads(row[0])
 
-    def initialise(self, definition: str, runs: list[tuple[str, str, str, int, str, str]]) -> None:
-        """Record the grid (definition JSON; runs as (key, arm, env, seed, spec JSON, run_dir)) unless it is
-        there already.
+    def initialise(self, definition: str, runs: list[tuple[str, str, str, int, str, str, str]]) -> None:
+        """Record the grid (definition JSON; runs as (key, arm, env, seed, spec JSON, run_dir, group), as
+        :meth:`siac.bench.grid.GridRun.store_row` gives them) unless it is there already.
 
         Raises:
             UserError: the directory holds a different grid (naming the keys that differ).
@@ -161,14 +167,14 @@ class Store:
                 return
             now = time.time()
             db.execute("INSERT INTO grid (id, definition, created) VALUES (1, ?, ?)", (definition, now))
-            db.executemany("INSERT INTO runs (key, arm, env, seed, spec, run_dir, updated) "
-                           "VALUES (?, ?, ?, ?, ?, ?, ?)", [(*r, now) for r in runs])
+            db.executemany("INSERT INTO runs (key, arm, env, seed, spec, run_dir, grp, updated) "
+                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?)", [(*r, now) for r in runs])
 
     # -- runs ---------------------------------------------------------------------------------------
     def rows(self) -> list[RunRow]:
         cursor = self._db.execute(
             "SELECT key, arm, env, seed, spec, run_dir, status, attempts, failures, failure, summary, pid, host, "
-            "heartbeat, wall_time_s FROM runs ORDER BY rowid")
+            "heartbeat, wall_time_s, COALESCE(grp, key) FROM runs ORDER BY rowid")
         return [RunRow(*r[:10], None if r[10] is None else json.loads(r[10]), *r[11:]) for r in cursor]
 
     def row(self, key: str) -> RunRow:
@@ -177,20 +183,27 @@ class Store:
                 return r
         raise KeyError(key)
 
-    def claim(self, stale_after_s: float, max_failures: int, pid: int | None = None) -> RunRow | None:
-        """Take a pending run (or one whose claim is stale) for ``pid`` (default: this process), in one
-        transaction; None when there is none."""
+    def claim(self, stale_after_s: float, max_failures: int, pid: int | None = None) -> list[RunRow]:
+        """Take a pending run (or one whose claim is stale) for ``pid`` (default: this process), with every
+        other claimable run of its group, in one transaction; the runs taken, in the grid's order (none when
+        there is nothing to take). A run that has failed ``max_failures`` times becomes ``failed`` instead."""
         pid = os.getpid() if pid is None else pid
         now = time.time()
         with self.transaction() as db:
+            group = None
+            taken = []
             for row in self.rows():
+                if group is not None and row.group != group:
+                    continue
                 if row.status == "pending" or row.stale(stale_after_s, now):
                     if row.failures >= max_failures:
                         self._set(db, row.key, status="failed", pid=None, host=None, heartbeat=None)
                         continue
                     self._set(db, row.key, status="claimed", pid=pid, host=hostname(), heartbeat=now)
-                    return self.row(row.key)
-        return None
+                    group = row.group
+                    taken.append(row.key)
+            claimed = {r.key: r for r in self.rows()}
+            return [claimed[key] for key in taken]
 
     def start(self, key: str, claimant: int, pid: int) -> bool:
         """The worker ``pid`` takes over ``claimant``'s claim; False if the claim is no longer theirs."""

@@ -80,10 +80,7 @@ def test_adopt_takes_a_matching_run_and_names_the_field_of_a_mismatching_one(fin
     other = tmp_path / "other"
     with Store(other, create=True) as store:
         runs = grid.validate(other)
-        from siac.bench.grid import spec_to_json
-
-        store.initialise(grid.definition_json(), [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec),
-                                                   str(r.spec.out)) for r in runs])
+        store.initialise(grid.definition_json(), [r.store_row() for r in runs])
     assert adopt(other, [run]) == 0
     assert "as siac-tiny/Pendulum-v1/seed1 (finished)" in capsys.readouterr().out
     with Store(other) as store:
@@ -94,20 +91,16 @@ def test_adopt_takes_a_matching_run_and_names_the_field_of_a_mismatching_one(fin
     path.write_text(path.read_text().replace("eval_every: 100", "eval_every: 50"))
     grid50 = Grid.from_yaml(path)
     with Store(mismatching, create=True) as store:
-        store.initialise(grid50.definition_json(), [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec),
-                                                     str(r.spec.out)) for r in grid50.validate(mismatching)])
+        store.initialise(grid50.definition_json(), [r.store_row() for r in grid50.validate(mismatching)])
     assert adopt(mismatching, [run]) == 2
     assert "refused" in (text := capsys.readouterr().out) and "eval_every: 100 != 50" in text
 
 
 def test_adopt_refuses_a_longer_run_for_a_shorter_grid(finished_grid, tmp_path, capsys):
-    from siac.bench.grid import spec_to_json
-
     _, directory = finished_grid
     shorter, grid200 = tmp_path / "shorter", Grid.from_yaml(_grid_file(tmp_path, 200))
     with Store(shorter, create=True) as store:
-        store.initialise(grid200.definition_json(), [(r.key, r.arm, r.env, r.seed, spec_to_json(r.spec),
-                                                      str(r.spec.out)) for r in grid200.validate(shorter)])
+        store.initialise(grid200.definition_json(), [r.store_row() for r in grid200.validate(shorter)])
     assert adopt(shorter, [directory / "runs" / "siac-tiny" / "Pendulum-v1" / "seed0"]) == 2
     assert "siac-tiny/Pendulum-v1/seed0: total_steps: 300 != 200" in capsys.readouterr().out
     with Store(shorter) as store:
@@ -176,3 +169,41 @@ def test_a_crashing_run_is_retried_then_reported_failed(tmp_path, capsys):
     assert "this environment always crashes" in row.failure
     assert "failed: ppo/tests.bench._crash_env:CrashingPendulum-v0/seed0" in capsys.readouterr().err
     assert "1 failed" in status_text(tmp_path / "g")
+
+
+def test_seeds_of_a_group_train_in_one_worker_and_resume_together_after_a_kill(tmp_path):
+    grid_file, directory = tmp_path / "grouped.yaml", tmp_path / "g"
+    grid_file.write_text(GRID.format(steps=1200).replace("seeds: 0-1", "seeds: 0-2").replace(
+        "buffer_size: 1024}}", "buffer_size: 1024}, seeds_per_process: 2}").split("  - {algo: ppo")[0])
+    bench = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST,
+                   start_new_session=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:  # kill everything once both seeds of the group have checkpointed
+        time.sleep(0.3)
+        if not (directory / "grid.sqlite").exists():
+            continue
+        with Store(directory) as store:
+            rows = {r.key: r for r in store.rows()}
+        pair = [rows[f"siac-tiny/Pendulum-v1/seed{s}"] for s in (0, 1)]
+        if all(r.status == "running" and RunDirectory(r.run_dir).checkpoint_path.exists() for r in pair):
+            break
+    else:
+        pytest.fail("the group never checkpointed")
+    assert len({r.pid for r in pair}) == 1 and pair[0].group == "siac-tiny/Pendulum-v1/seeds0,1"
+    os.killpg(bench.pid, signal.SIGKILL)
+    bench.wait()
+    evaluations = {r.key: RunDirectory(r.run_dir).read_evaluations().rows() for r in pair}
+    rerun = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST)
+    output, _ = rerun.communicate(timeout=400)
+    assert rerun.returncode == 0, output
+    with Store(directory) as store:
+        rows = {r.key: r for r in store.rows()}
+    assert [r.status for r in rows.values()] == ["finished"] * 3
+    for key, before in evaluations.items():
+        after = RunDirectory(rows[key].run_dir).read_evaluations().rows()
+        assert len(after) == 12 and before and after[:len(before) - 1] == before[:-1]  # resumed, not restarted
+    logs = {p.name: p.read_text() for p in (directory / "logs").iterdir()}
+    assert sorted(logs) == ["siac-tiny__Pendulum-v1__seed2.log", "siac-tiny__Pendulum-v1__seeds0,1.log"]
+    pair_log = logs["siac-tiny__Pendulum-v1__seeds0,1.log"]
+    assert pair_log.count("training siac-tiny/Pendulum-v1/seed0, siac-tiny/Pendulum-v1/seed1 (pid ") == 2
+    assert "seed(s) 0, 1," in pair_log  # one process trained both seeds, before the kill and after it

@@ -46,6 +46,37 @@ def test_yaml_grid_with_presets_overrides_and_names(tmp_path):
     assert rebuilt == runs[2].spec and hash(rebuilt) == hash(runs[2].spec)
 
 
+def test_seeds_per_process_groups_an_arms_seeds_per_task_in_order(tmp_path):
+    document = {"envs": ["Pendulum-v1", "MountainCarContinuous-v0"], "seeds": "0-1", "total_steps": 4000,
+                "arms": [{"algo": "siac", "seeds": [4, 0, 2, 3, 1], "seeds_per_process": 2}, {"algo": "ppo"}]}
+    runs = Grid.from_dict(document).validate(tmp_path)
+    groups = [(r.key, r.group) for r in runs if r.env == "Pendulum-v1"]
+    assert groups == [("siac/Pendulum-v1/seed4", "siac/Pendulum-v1/seeds4,0"),
+                      ("siac/Pendulum-v1/seed0", "siac/Pendulum-v1/seeds4,0"),
+                      ("siac/Pendulum-v1/seed2", "siac/Pendulum-v1/seeds2,3"),
+                      ("siac/Pendulum-v1/seed3", "siac/Pendulum-v1/seeds2,3"),
+                      ("siac/Pendulum-v1/seed1", "siac/Pendulum-v1/seed1"),
+                      ("ppo/Pendulum-v1/seed0", "ppo/Pendulum-v1/seed0"),
+                      ("ppo/Pendulum-v1/seed1", "ppo/Pendulum-v1/seed1")]
+    assert {r.group for r in runs if r.env != "Pendulum-v1" and r.arm == "siac"} == {
+        "siac/MountainCarContinuous-v0/seeds4,0", "siac/MountainCarContinuous-v0/seeds2,3",
+        "siac/MountainCarContinuous-v0/seed1"}
+    assert runs[0].store_row() == (runs[0].key, "siac", "Pendulum-v1", 4, spec_to_json(runs[0].spec),
+                                   str(runs[0].spec.out), "siac/Pendulum-v1/seeds4,0")
+    # a grid that does not say seeds_per_process keeps the definition a store recorded before it existed
+    plain = Grid.from_dict({**document, "arms": [{"algo": "siac"}]})
+    assert "seeds_per_process" not in plain.definition_json()
+    assert Grid.from_dict(document).definition()["arms"][0]["seeds_per_process"] == 2
+
+
+@pytest.mark.parametrize("value", [0, -1, "2", 1.5, True, None])
+def test_seeds_per_process_must_be_a_positive_integer(value):
+    document = {"envs": ["Pendulum-v1"], "seeds": "0-1", "total_steps": 4000,
+                "arms": [{"algo": "siac", "seeds_per_process": value}]}
+    with pytest.raises(UserError, match=f"arm siac: seeds_per_process must be a positive integer, got {value!r}"):
+        Grid.from_dict(document)
+
+
 BASE = ["bench", "--envs", "Pendulum-v1", "--seeds", "0-1", "--total-steps", "5000"]
 
 

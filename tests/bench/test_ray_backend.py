@@ -82,6 +82,8 @@ checkpoint_every: 100
 arms:
   - {algo: siac, preset: l5-no-mixed, name: siac-tiny, overrides: {width: 16, warmup_steps: 64, round_steps: 50,
       iterations: 5, batch_size: 16, buffer_size: 1024}}
+  - {algo: siac, preset: l5-no-mixed, name: siac-pair, seeds: 2-3, seeds_per_process: 2, overrides: {width: 16,
+      warmup_steps: 64, round_steps: 50, iterations: 5, batch_size: 16, buffer_size: 1024}}
 """
 
 
@@ -143,3 +145,8 @@ def test_a_grid_on_a_ray_cluster_retries_the_run_of_a_killed_worker(tmp_path, ra
     assert record.status.value == "finished" and record.summary == killed.summary
     steps = [int(s) for s in record.evaluations.env_steps]  # resumed: each evaluation logged once
     assert len(steps) == 20 and steps == sorted(set(steps)) and steps[-1] == 2000
+    pair = [rows[f"siac-pair/Pendulum-v1/seed{s}"] for s in (2, 3)]  # one task trained both seeds
+    assert [(r.attempts, r.failures) for r in pair] == [(1, 0), (1, 0)]
+    pair_log = (directory / "logs" / "siac-pair__Pendulum-v1__seeds2,3.log").read_text()
+    assert pair_log.count("training siac-pair/Pendulum-v1/seed2, siac-pair/Pendulum-v1/seed3 (pid ") == 1
+    assert all(len(RunDirectory(r.run_dir).load().evaluations.env_steps) == 20 for r in pair)

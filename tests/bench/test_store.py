@@ -11,9 +11,9 @@ from siac.bench.runner import status_text
 from siac.bench.store import Store, hostname
 
 
-def _store(tmp_path, n=6) -> Store:
+def _store(tmp_path, n=6, group=lambda i: f"a/E/seed{i}") -> Store:
     store = Store(tmp_path, create=True)
-    store.initialise('{"grid": 1}', [(f"a/E/seed{i}", "a", "E", i, "{}", f"runs/{i}") for i in range(n)])
+    store.initialise('{"grid": 1}', [(f"a/E/seed{i}", "a", "E", i, "{}", f"runs/{i}", group(i)) for i in range(n)])
     return store
 
 
@@ -23,8 +23,9 @@ def test_concurrent_claims_take_each_run_once(tmp_path):
 
     def claimer():
         store = Store(tmp_path)
-        while (row := store.claim(600, 2)) is not None:  # this (live) process's pid: the claims stay fresh
-            taken.append(row.key)
+        while rows := store.claim(600, 2):  # this (live) process's pid: the claims stay fresh
+            assert len(rows) == 1
+            taken.append(rows[0].key)
         store.close()
 
     threads = [threading.Thread(target=claimer) for _ in range(4)]
@@ -53,8 +54,8 @@ def test_stale_claims_are_shown_and_reclaimed(tmp_path):
     assert f"stale claim: a/E/seed0 (running) by pid {dead.pid}" in text
     assert "stale claim: a/E/seed1 (running) by pid 1 on elsewhere" in text and "seed2 (running)" not in text
     assert "2 stale" in text
-    claimed = [store.claim(600, 2).key for _ in range(2)]
-    assert claimed == ["a/E/seed0", "a/E/seed1"] and store.claim(600, 2) is None
+    claimed = [r.key for _ in range(2) for r in store.claim(600, 2)]
+    assert claimed == ["a/E/seed0", "a/E/seed1"] and store.claim(600, 2) == []
     assert all(r.failures == 0 for r in store.rows())  # reclaiming is not a failure
     store.close()
 
@@ -62,11 +63,47 @@ def test_stale_claims_are_shown_and_reclaimed(tmp_path):
 def test_a_crash_is_retried_then_failed(tmp_path):
     store = _store(tmp_path, n=1)
     for expected in ("pending", "failed"):
-        row = store.claim(600, 2)
+        (row,) = store.claim(600, 2)
         assert store.start(row.key, row.pid, 4242)
         assert store.fail(row.key, 4242, "RuntimeError: boom", max_failures=2) == expected
-    assert store.claim(600, 2) is None
+    assert store.claim(600, 2) == []
     row = store.rows()[0]
     assert (row.status, row.failures, row.attempts, row.failure) == ("failed", 2, 2, "RuntimeError: boom")
     assert "failed: a/E/seed0 (2 failure(s)): RuntimeError: boom" in status_text(tmp_path)
     store.close()
+
+
+def test_a_claim_takes_every_claimable_run_of_a_group_and_nothing_else(tmp_path):
+    store = _store(tmp_path, n=5, group=lambda i: "a/E/seeds0,1,2" if i < 3 else f"a/E/seed{i}")
+    store.finish("a/E/seed1", None, {"done": True}, 1.0)  # e.g. adopted: not trained again
+    first = store.claim(600, 2)
+    assert [r.key for r in first] == ["a/E/seed0", "a/E/seed2"] and {r.status for r in first} == {"claimed"}
+    assert {r.group for r in first} == {"a/E/seeds0,1,2"}
+    assert [r.key for r in store.claim(600, 2)] == ["a/E/seed3"]
+    assert [r.key for r in store.claim(600, 2)] == ["a/E/seed4"]
+    assert store.claim(600, 2) == []
+    for r in first:  # a crashed group: each of its runs failed once and is claimed again together
+        store.start(r.key, r.pid, 4242)
+        assert store.fail(r.key, 4242, "RuntimeError: boom", max_failures=2) == "pending"
+    assert [r.key for r in store.claim(600, 2)] == ["a/E/seed0", "a/E/seed2"]
+    store.close()
+
+
+def test_a_store_written_before_groups_opens_with_each_run_its_own_group(tmp_path):
+    import sqlite3
+
+    db = sqlite3.connect(tmp_path / "grid.sqlite")
+    db.executescript("""
+        CREATE TABLE grid (id INTEGER PRIMARY KEY CHECK (id = 1), definition TEXT NOT NULL, created REAL NOT NULL);
+        CREATE TABLE runs (key TEXT PRIMARY KEY, arm TEXT NOT NULL, env TEXT NOT NULL, seed INTEGER NOT NULL,
+            spec TEXT NOT NULL, run_dir TEXT NOT NULL, status TEXT NOT NULL DEFAULT 'pending',
+            attempts INTEGER NOT NULL DEFAULT 0, failures INTEGER NOT NULL DEFAULT 0, failure TEXT, summary TEXT,
+            pid INTEGER, host TEXT, heartbeat REAL, wall_time_s REAL, updated REAL);
+        INSERT INTO grid VALUES (1, '{"grid": 1}', 0);
+        INSERT INTO runs (key, arm, env, seed, spec, run_dir) VALUES ('a/E/seed0', 'a', 'E', 0, '{}', 'r0'),
+                                                                   ('a/E/seed1', 'a', 'E', 1, '{}', 'r1');
+    """)
+    db.close()
+    with Store(tmp_path) as store:
+        assert [r.group for r in store.rows()] == ["a/E/seed0", "a/E/seed1"]
+        assert [r.key for r in store.claim(600, 2)] == ["a/E/seed0"]
