@@ -50,6 +50,15 @@ def _hashes(path: Path) -> dict[str, tuple[str, int]]:
             for p in sorted(path.rglob("*")) if p.is_file()}
 
 
+def _rerun_to_completion(grid_file: Path, directory: Path) -> dict:
+    """Run the bench again on ``directory`` until it ends (it must succeed); the store's rows by key."""
+    rerun = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST)
+    output, _ = rerun.communicate(timeout=400)
+    assert rerun.returncode == 0, output
+    with Store(directory) as store:
+        return {r.key: r for r in store.rows()}
+
+
 @pytest.fixture(scope="module")
 def finished_grid(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("grid")
@@ -129,11 +138,7 @@ def test_killed_mid_grid_resumes_unfinished_runs_from_checkpoints(tmp_path):
     bench.wait()
     finished = {r.key: _hashes(Path(r.run_dir)) for r in done}
     evaluations = {r.key: RunDirectory(r.run_dir).read_evaluations().rows() for r in mid}
-    rerun = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST)
-    output, _ = rerun.communicate(timeout=400)
-    assert rerun.returncode == 0, output
-    with Store(directory) as store:
-        rows = {r.key: r for r in store.rows()}
+    rows = _rerun_to_completion(grid_file, directory)
     assert all(r.status == "finished" for r in rows.values())
     for key, hashes in finished.items():
         assert _hashes(Path(rows[key].run_dir)) == hashes  # untouched
@@ -193,11 +198,7 @@ def test_seeds_of_a_group_train_in_one_worker_and_resume_together_after_a_kill(t
     os.killpg(bench.pid, signal.SIGKILL)
     bench.wait()
     evaluations = {r.key: RunDirectory(r.run_dir).read_evaluations().rows() for r in pair}
-    rerun = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST)
-    output, _ = rerun.communicate(timeout=400)
-    assert rerun.returncode == 0, output
-    with Store(directory) as store:
-        rows = {r.key: r for r in store.rows()}
+    rows = _rerun_to_completion(grid_file, directory)
     assert [r.status for r in rows.values()] == ["finished"] * 3
     for key, before in evaluations.items():
         after = RunDirectory(rows[key].run_dir).read_evaluations().rows()
