@@ -25,7 +25,7 @@ from typing import Any
 
 import yaml
 
-from siac.core.errors import ConfigError, UserError
+from siac.core.errors import ConfigError, UserError, yaml_problem
 
 from .extras import INSTALL_HINT, PACKAGES, MissingExtraError, version
 
@@ -71,7 +71,7 @@ def zoo_table(algo: str) -> dict[str, dict[str, Any]]:
     try:
         table = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise ZooError(f"{path} is not valid YAML: {exc}") from exc
+        raise ZooError(f"{path} is not valid YAML: {yaml_problem(exc)}") from exc
     if not isinstance(table, dict):
         raise ZooError(f"{path} does not hold a mapping of environment ids")
     return table

@@ -35,7 +35,7 @@ from typing import Any
 
 import yaml
 
-from siac.core.errors import UserError
+from siac.core.errors import UserError, yaml_problem
 from siac.run import RunSpec
 
 #: The protocol settings a grid may set (fields of RunSpec), with their defaults.
@@ -136,7 +136,7 @@ class Grid:
         except OSError as exc:
             raise UserError(f"--grid {path}: cannot read it: {exc.strerror}") from None
         except yaml.YAMLError as exc:
-            raise UserError(f"--grid {path}: not valid YAML: {exc}") from None
+            raise UserError(f"--grid {path}: not valid YAML: {yaml_problem(exc)}") from None
         if not isinstance(document, dict):
             raise UserError(f"--grid {path}: expected a mapping with arms, envs, seeds and total_steps")
         document.update({k: v for k, v in cli.items() if v is not None})

@@ -14,6 +14,16 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def yaml_problem(exc: Exception) -> str:
+    """A YAML parser's error as one line, for a message: what is wrong and where ('expected the node content,
+    but found '<stream end>' at line 2, column 1'); PyYAML's own text spans several lines."""
+    problem, mark = getattr(exc, "problem", None), getattr(exc, "problem_mark", None)
+    if problem and mark is not None:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return "; ".join(lines[:2]) or type(exc).__name__
+
+
 class UserError(Exception):
     """Base class for errors caused by user input rather than by a bug."""
 

@@ -70,6 +70,7 @@ from .errors import (
     StorageError,
     describe_os_error,
     writing,
+    yaml_problem,
 )
 
 RUN_FORMAT = "siac-run-directory"
@@ -554,7 +555,7 @@ class RunDirectory:
         try:
             config = yaml.safe_load(self.config_path.read_text())
         except yaml.YAMLError as exc:
-            raise RunFormatError(f"{self.config_path} is not valid YAML: {exc}") from exc
+            raise RunFormatError(f"{self.config_path} is not valid YAML: {yaml_problem(exc)}") from exc
         if config is None:
             return {}
         if not isinstance(config, dict):

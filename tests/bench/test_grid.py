@@ -133,6 +133,19 @@ def test_malformed_seeds_in_a_grid_file(tmp_path, capsys):
     assert not (tmp_path / "g").exists()
 
 
+
+@pytest.mark.parametrize(("text", "where"), [
+    ("arms: [\n  {algo: siac\n", "expected ',' or '}', but got '<stream end>' at line 3, column 1"),
+    ("envs: [Pendulum-v1]\nseeds: 0: 1\n", "mapping values are not allowed here at line 2, column 9"),
+])
+def test_a_grid_file_that_is_not_yaml_is_one_line_saying_where(tmp_path, capsys, text, where):
+    path = tmp_path / "grid.yaml"
+    path.write_text(text)
+    assert main(["bench", "--grid", str(path), "--out", str(tmp_path / "g"), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: --grid {path}: not valid YAML: {where}", err
+
+
 def test_a_directory_holding_another_grid_is_refused(tmp_path, capsys):
     out = tmp_path / "grid"
     grid = Grid.from_options("siac", "Pendulum-v1", "0-1", 5000)
