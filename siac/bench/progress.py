@@ -19,12 +19,19 @@ def _duration(seconds: float) -> str:
 
 
 def progress_line(store: Store, workers: int, stale_after_s: float) -> str:
+    """'grid: F/N done, R running, X failed, P pending[, S stale]; ETA ...'. The ETA is the mean wall time of
+    the finished groups (a run alone, or the seeds one worker trained together, whose wall times overlap)
+    times the groups left, over the workers."""
     rows = store.rows()
     count = {s: sum(r.status == s for r in rows) for s in STATUSES}
     running = count["claimed"] + count["running"]
     stale = sum(r.stale(stale_after_s) for r in rows)
-    walls = [r.wall_time_s for r in rows if r.status == "finished" and r.wall_time_s]
-    left = count["pending"] + running
+    groups: dict[str, list] = {}
+    for r in rows:
+        groups.setdefault(r.group, []).append(r)
+    walls = [max(r.wall_time_s for r in members) for members in groups.values()
+             if all(r.status == "finished" and r.wall_time_s for r in members)]
+    left = sum(any(r.status in ("pending", "claimed", "running") for r in members) for members in groups.values())
     eta = (f"ETA {_duration(sum(walls) / len(walls) * left / max(1, workers))}" if walls and left
            else "ETA n/a" if left else "done")
     text = (f"grid: {count['finished']}/{len(rows)} done, {running} running, {count['failed']} failed, "

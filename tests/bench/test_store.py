@@ -107,3 +107,17 @@ def test_a_store_written_before_groups_opens_with_each_run_its_own_group(tmp_pat
     with Store(tmp_path) as store:
         assert [r.group for r in store.rows()] == ["a/E/seed0", "a/E/seed1"]
         assert [r.key for r in store.claim(600, 2)] == ["a/E/seed0"]
+
+
+def test_the_eta_counts_a_group_trained_together_once(tmp_path):
+    from siac.bench.progress import progress_line
+
+    # two groups of three seeds, then two runs alone; a group's seeds share one process, so their wall overlaps
+    store = _store(tmp_path, n=8, group=lambda i: f"a/E/seeds{i // 3}" if i < 6 else f"a/E/seed{i}")
+    for i in range(3):
+        store.finish(f"a/E/seed{i}", None, {}, 3600.0 + i)  # the first group: 1 h 00 min 02 s at most
+    store.finish("a/E/seed6", None, {}, 1200.0)  # a run alone: 20 min
+    # finished groups: 3602 s and 1200 s, mean 2401 s; left: the second group and seed7, 2 groups on 2 workers
+    assert progress_line(store, 2, 600) == "grid: 4/8 done, 0 running, 0 failed, 4 pending; ETA 40m01s"
+    assert progress_line(store, 1, 600).endswith("; ETA 1h20m")
+    store.close()
