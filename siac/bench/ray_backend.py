@@ -5,9 +5,9 @@ backend does, and submits one task per claimed group (one run, or the seeds an a
 process), declaring one CPU (and one GPU for runs on ``cuda``). A task trains the group's runs in a Ray
 worker process and returns their summaries; the driver alone writes the results store: it marks the runs
 running, refreshes the heartbeats of every run in flight, and records each summary, or the crash, when the
-task ends. A task is never retried by Ray itself
-(``max_retries=0``): a crash (the training raised, or its worker process died) counts as one of the run's
-failures in the store, and the run is claimed again, up to ``--retries`` times, as with local workers.
+task ends. A task is never retried by Ray itself (``max_retries=0``): a crash (the training raised, or its
+worker process died) counts as one of each of its runs' failures in the store, and the runs are claimed
+again, up to ``--retries`` times, as with local workers.
 
 Storage: a task writes the run directory at its absolute path under the grid directory, and resumes from
 the checkpoint there. The workers therefore need the grid directory on storage they share with the driver
@@ -28,6 +28,7 @@ from typing import Any, TextIO
 
 from siac.bench.grid import spec_from_json
 from siac.bench.progress import ProgressDisplay, interrupted, outcome
+from siac.bench.runner import log_path, train_group
 from siac.bench.store import Store
 from siac.core.errors import UserError
 from siac.core.rundir import RunDirectory, RunStatus
@@ -94,8 +95,6 @@ def train_remote(spec_jsons: list[str], keys: list[str], log: str) -> list[dict[
     summaries; the output goes to ``log``. A run directory that has finished already is not trained again."""
     import torch
 
-    from siac.bench.runner import train_group
-
     torch.set_num_threads(1)
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a") as handle, contextlib.redirect_stdout(handle), contextlib.redirect_stderr(handle):
@@ -118,8 +117,6 @@ def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_f
     pid = os.getpid()
     if workers is None:  # as many runs at once as the cluster has CPUs
         workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
-    from siac.bench.runner import log_path
-
     remote = ray.remote(train_remote)
     logs = directory / "logs"
     logs.mkdir(exist_ok=True)

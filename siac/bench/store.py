@@ -20,11 +20,10 @@ Claim protocol: a claim is taken in one ``BEGIN IMMEDIATE`` transaction (one wri
 a pending run or one whose claim is stale, with every other claimable run of its group, and marks them
 ``claimed`` with the claimant's pid, host and a fresh heartbeat; so two processes never hold one run. The
 worker that trains the runs takes the claims over (``running``, its own pid) and refreshes their heartbeats
-periodically. A claim is stale when its heartbeat is
-older than the stale timeout or its pid is dead on this host; reclaiming it does not count as a failure
-(the run resumes from its checkpoint). A crash (the training raised, or its worker process died while the
-bench that started it was watching) counts as a failure: the run goes back to pending until it has failed
-``retries + 1`` times, then it is ``failed``.
+periodically. A claim is stale when its heartbeat is older than the stale timeout or its pid is dead on this
+host; reclaiming it does not count as a failure (the run resumes from its checkpoint). A crash (the
+training raised, or its worker process died while the bench that started it was watching) counts as a
+failure: the run goes back to pending until it has failed ``retries + 1`` times, then it is ``failed``.
 """
 
 from __future__ import annotations
