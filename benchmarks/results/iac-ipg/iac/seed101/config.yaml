@@ -1,0 +1,44 @@
+algo: iac
+keep_checkpoints: 3
+threads: 1
+progress: false
+tensorboard: false
+preset: iac
+env_id: LunarLanderContinuous-v3
+gym_id: LunarLander-v3
+make_kwargs:
+  continuous: true
+seed: 101
+device: cpu
+target_return: 200.0
+eval_every: 10000
+eval_episodes: 100
+checkpoint_every: 10000
+total_steps: 150000
+iac:
+  gamma: 0.99
+  tau: 0.5
+  lr: 0.0001
+  shared_lr_scale: 1.0
+  buffer_size: 1048576
+  batch_size: 128
+  iterations: 1000
+  round_steps: 1000
+  width: 256
+  internal_layers: 2
+  polyak: 0.0005
+  warmup_steps: 1024
+  internal: densenet
+  activation: hardswish
+  combine: add
+  layout: table-v
+  init: orthogonal
+  batch_growth: true
+  exploration_noise: 0.1
+  policy_noise: 0.2
+  noise_clip: 0.5
+  policy_delay: 1
+  reliability_override: null
+  reset_each_round: false
+  reward_scale: 1.0
+  compile_update: false
