@@ -72,6 +72,14 @@ def test_lunar_lander_resets_keep_no_memory_with_the_fix_and_the_same_trajectori
     assert fixed["trajectory"] == leaking["trajectory"]
 
 
+def _in_a_fresh_interpreter(check: str) -> str:
+    """The standard output of ``check`` run by a new Python, with the fix enabled (not disabled by the variable)."""
+    environment = {**os.environ, "PYTHONPATH": str(REPO)}
+    environment.pop(DISABLE_VARIABLE, None)
+    return subprocess.run([sys.executable, "-c", check], env=environment, capture_output=True, text=True,
+                          timeout=120, check=True).stdout
+
+
 def test_make_env_puts_the_fix_in_place():
     # A fresh interpreter, as this one may have the fix in place already.
     check = ("import Box2D\n"
@@ -79,11 +87,7 @@ def test_make_env_puts_the_fix_in_place():
              "shape = Box2D.b2PolygonShape(box=(1, 2)); Box2D.b2FixtureDef(shape=shape); print(shape.thisown)\n"
              "make_env(TASKS['LunarLanderContinuous']).close()\n"
              "shape = Box2D.b2PolygonShape(box=(1, 2)); Box2D.b2FixtureDef(shape=shape); print(shape.thisown)\n")
-    environment = {**os.environ, "PYTHONPATH": str(REPO)}
-    environment.pop(DISABLE_VARIABLE, None)
-    result = subprocess.run([sys.executable, "-c", check], env=environment, capture_output=True, text=True,
-                            timeout=120, check=True)
-    assert result.stdout.split() == ["False", "True"]
+    assert _in_a_fresh_interpreter(check).split() == ["False", "True"]
 
 
 def test_an_agent_given_an_environment_instance_puts_the_fix_in_place():
@@ -92,11 +96,8 @@ def test_an_agent_given_an_environment_instance_puts_the_fix_in_place():
              "env = gymnasium.make('LunarLanderContinuous-v3')\n"
              "SIAC(env, SIACConfig(width=16, mixed_exploration=False), progress=False).close()\n"
              "shape = Box2D.b2PolygonShape(box=(1, 2)); Box2D.b2FixtureDef(shape=shape); print(shape.thisown)\n")
-    environment = {**os.environ, "PYTHONPATH": str(REPO)}
-    environment.pop(DISABLE_VARIABLE, None)
-    result = subprocess.run([sys.executable, "-c", check], env=environment, capture_output=True, text=True,
-                            timeout=120, check=True)
-    assert result.stdout.split()[-1:] == ["True"], result.stdout
+    stdout = _in_a_fresh_interpreter(check)
+    assert stdout.split()[-1:] == ["True"], stdout
 
 
 def test_a_shape_lives_as_long_as_its_definition_and_no_longer():
