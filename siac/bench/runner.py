@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from siac.bench.grid import Grid, spec_from_json, spec_to_json
+from siac.bench.grid import Grid, GridRun, spec_from_json, spec_to_json
 from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_line
 from siac.bench.store import STATUSES, STORE_NAME, Store
 from siac.core.errors import UserError
@@ -156,7 +156,7 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
         ray_backend.require_ray()
         ray_backend.check_address(address)
         with Store(directory, create=True) as store:
-            store.initialise(grid.definition_json(), [r.store_row() for r in runs])
+            record_grid(store, grid, runs, stream)
         ray = ray_backend.connect(address)
         try:
             with Store(directory) as store:
@@ -166,8 +166,18 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
         finally:
             ray.shutdown()
     with Store(directory, create=True) as store:
-        store.initialise(grid.definition_json(), [r.store_row() for r in runs])
+        record_grid(store, grid, runs, stream)
         return _drive(store, directory, workers or 1, retries + 1, stale_after_s, heartbeat_s, poll_s, stream)
+
+
+def record_grid(store: Store, grid: Grid, runs: list[GridRun], stream: TextIO) -> None:
+    """Record ``grid`` in its directory's store (see :meth:`Store.initialise`), saying which runs it adds
+    where it grows the grid recorded there."""
+    recorded = store.definition() is not None
+    added = store.initialise(grid.definition_json(), [r.store_row() for r in runs])
+    if recorded and added:
+        print(f"grid {store.directory}: grows by {len(added)} runs ({', '.join(added)}); the runs recorded there "
+              "are kept", file=stream)
 
 
 def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale_after_s: float,
@@ -222,22 +232,17 @@ def plan_text(grid: Grid, directory: Path) -> str:
     Raises:
         UserError: the grid is invalid or the directory holds a different grid.
     """
-    import json
-
     directory = Path(directory).resolve()
     runs = grid.validate(directory)
     state = "new directory"
+    statuses: dict[str, str] = {}
     if (directory / STORE_NAME).is_file():
         with Store(directory) as store:
-            recorded, statuses = store.definition(), {r.key: r.status for r in store.rows()}
-        ours = json.loads(grid.definition_json())
-        if recorded is not None and recorded != ours:
-            differing = sorted(k for k in set(recorded) | set(ours) if recorded.get(k) != ours.get(k))
-            raise UserError(f"{directory} holds a different grid (differs in: {', '.join(differing)}); "
-                            "choose another --out")
-        state = "resumes the grid recorded there"
-    else:
-        statuses = {}
+            if store.definition() is not None:
+                added = store.growth(grid.definition_json(), [r.store_row() for r in runs])
+                statuses = {r.key: r.status for r in store.rows()}
+                state = ("resumes the grid recorded there" if not added else
+                         f"grows the grid recorded there by {len(added)} runs")
     lines = [f"grid {directory} ({state}): {len(runs)} runs of {grid.total_steps:,} samplings, evaluation every "
              f"{grid.eval_every:,} with {grid.eval_episodes or 'the task default'} episodes, target "
              f"{'the task default' if grid.target is None else grid.target}", ""]

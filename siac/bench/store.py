@@ -56,6 +56,16 @@ CREATE TABLE IF NOT EXISTS runs (
 """
 
 
+# the keys of a grid's definition in which a grid may differ from the one its directory records, and grow
+_GROWABLE = frozenset({"arms", "envs", "seeds"})
+
+
+def _spec_difference(recorded: dict[str, Any], offered: dict[str, Any]) -> list[str]:
+    """The fields in which two runs' specs (as JSON objects) differ, leaving out the run directory (an adopted
+    run's lies elsewhere)."""
+    return sorted(k for k in (set(recorded) | set(offered)) - {"out"} if recorded.get(k) != offered.get(k))
+
+
 def hostname() -> str:
     return socket.gethostname()
 
@@ -148,26 +158,64 @@ class Store:
         row = self._db.execute("SELECT definition FROM grid WHERE id = 1").fetchone()
         return None if row is None else json.loads(row[0])
 
-    def initialise(self, definition: str, runs: list[tuple[str, str, str, int, str, str, str]]) -> None:
+    def initialise(self, definition: str, runs: list[tuple[str, str, str, int, str, str, str]]) -> list[str]:
         """Record the grid (definition JSON; runs as (key, arm, env, seed, spec JSON, run_dir, group), as
-        :meth:`siac.bench.grid.GridRun.store_row` gives them) unless it is there already.
+        :meth:`siac.bench.grid.GridRun.store_row` gives them) unless it is there already, or grow the
+        recorded grid to this one (see :meth:`growth`); the keys of the runs added to a recorded grid.
 
         Raises:
-            UserError: the directory holds a different grid (naming the keys that differ).
+            UserError: the directory holds a grid this one cannot grow from (naming what differs).
         """
         with self.transaction() as db:
-            row = db.execute("SELECT definition FROM grid WHERE id = 1").fetchone()
-            if row is not None:
-                old, new = json.loads(row[0]), json.loads(definition)
-                if old != new:
-                    differing = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-                    raise UserError(f"{self.directory} holds a different grid (differs in: {', '.join(differing)}); "
-                                    "choose another --out")
-                return
+            if self.definition() is None:
+                db.execute("INSERT INTO grid (id, definition, created) VALUES (1, ?, ?)", (definition, time.time()))
+                added = runs
+            else:
+                added = self._growth(definition, runs)
+                db.execute("UPDATE grid SET definition = ? WHERE id = 1", (definition,))
             now = time.time()
-            db.execute("INSERT INTO grid (id, definition, created) VALUES (1, ?, ?)", (definition, now))
             db.executemany("INSERT INTO runs (key, arm, env, seed, spec, run_dir, grp, updated) "
-                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?)", [(*r, now) for r in runs])
+                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?)", [(*r, now) for r in added])
+            return [r[0] for r in added]
+
+    def growth(self, definition: str, runs: list[tuple[str, str, str, int, str, str, str]]) -> list[str]:
+        """The keys of the runs that :meth:`initialise` would add to the grid recorded here (all of them where
+        none is), writing nothing. A recorded grid grows to another one with the same protocol (budget,
+        evaluation, target, checkpoints) that keeps every recorded run as it is (spec and group) and adds
+        arms, tasks or seeds; anything else is another grid.
+
+        Raises:
+            UserError: the directory holds a grid this one cannot grow from (naming what differs).
+        """
+        if self.definition() is None:
+            return [r[0] for r in runs]
+        return [r[0] for r in self._growth(definition, runs)]
+
+    def _growth(self, definition: str, runs: list[tuple[str, str, str, int, str, str, str]]) -> list[tuple]:
+        old, new = self.definition(), json.loads(definition)
+        recorded = {key: (spec, group) for key, spec, group in
+                    self._db.execute("SELECT key, spec, COALESCE(grp, key) FROM runs ORDER BY rowid")}
+        if old == new:
+            return [r for r in runs if r[0] not in recorded]
+        differing = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+
+        def refuse(why: str) -> UserError:
+            return UserError(f"{self.directory} holds a different grid (differs in: {', '.join(differing)}); "
+                             f"{why}; choose another --out")
+
+        if set(differing) - _GROWABLE:
+            fixed = ", ".join(sorted(set(differing) - _GROWABLE))
+            raise refuse(f"a grid can gain arms, tasks and seeds, but not change its {fixed}")
+        offered = {r[0]: r for r in runs}
+        for key, (spec, group) in recorded.items():
+            if key not in offered:
+                raise refuse(f"its run {key} is not in the new one")
+            changed = _spec_difference(json.loads(spec), json.loads(offered[key][4]))
+            if changed:
+                raise refuse(f"its run {key} would change in {', '.join(changed)}")
+            if group != offered[key][6]:
+                raise refuse(f"its run {key} would train in the group {offered[key][6]} instead of {group}")
+        return [r for r in runs if r[0] not in recorded]
 
     # -- runs ---------------------------------------------------------------------------------------
     def rows(self) -> list[RunRow]:

@@ -178,7 +178,64 @@ def test_dry_run_lists_the_runs_and_writes_nothing(tmp_path, capsys):
     assert "(new directory): 4 runs of 5,000 samplings" in text and "ppo (ppo-b) seeds 0,1" in text
     assert "siac/Pendulum-v1/seed1" in text and str(out / "runs" / "ppo" / "Pendulum-v1" / "seed0") in text
     assert not out.exists()
+    recorded = Grid.from_options("siac", "Pendulum-v1", "0-1", 5000)
     with Store(out, create=True) as store:
-        store.initialise(Grid.from_options("siac", "Pendulum-v1", "0-1", 5000).definition_json(), [])
-    assert main([*BASE, "--algos", "siac,ppo", "--out", str(out), "--dry-run"]) == 2
-    assert "holds a different grid (differs in: arms)" in capsys.readouterr().err
+        store.initialise(recorded.definition_json(), [r.store_row() for r in recorded.runs(out.resolve())])
+        before = store.rows()
+    assert main([*BASE, "--algos", "siac,ppo", "--out", str(out), "--dry-run"]) == 0
+    assert "(grows the grid recorded there by 2 runs): 4 runs" in capsys.readouterr().out
+    assert main([*BASE, "--algos", "siac", "--seeds", "0", "--out", str(out), "--dry-run"]) == 2
+    assert "its run siac/Pendulum-v1/seed1 is not in the new one" in capsys.readouterr().err
+    with Store(out) as store:
+        assert store.rows() == before and store.definition() == recorded.definition()
+
+
+def _grid(arm: str, seeds: str = "0-1", total_steps: int = 5000) -> Grid:
+    """A one-task grid of one arm, ``algo:preset[:seeds_per_process]``."""
+    algo, preset, *together = arm.split(":")
+    return Grid.from_dict({"envs": ["Pendulum-v1"], "seeds": seeds, "total_steps": total_steps,
+                           "arms": [{"algo": algo, "preset": preset, "seeds_per_process": int(*together or [1])}]})
+
+
+def _record(out: Path, grid: Grid) -> list[str]:
+    with Store(out, create=True) as store:
+        return store.initialise(grid.definition_json(), [r.store_row() for r in grid.runs(out)])
+
+
+def test_a_grid_grows_by_arms_tasks_and_seeds_keeping_its_recorded_runs(tmp_path):
+    _record(tmp_path, _grid("siac:l5"))
+    with Store(tmp_path) as store:
+        (row,) = store.claim(600, 2)[:1]
+        store.start(row.key, row.pid, 4242)
+        store.finish(row.key, 4242, {"final": 1.0}, 12.0)
+        before = {r.key: r for r in store.rows()}
+    grown = Grid.from_dict({"envs": ["Pendulum-v1", "MountainCarContinuous-v0"], "seeds": "0-2",
+                            "total_steps": 5000, "arms": [{"algo": "siac", "preset": "l5"}, {"algo": "ppo"}]})
+    added = _record(tmp_path, grown)
+    assert added == [r.key for r in grown.runs(tmp_path) if r.key not in before] and len(added) == 12 - 2
+    with Store(tmp_path) as store:
+        rows = {r.key: r for r in store.rows()}
+        assert store.definition() == grown.definition()
+    assert all(rows[key] == row for key, row in before.items())  # the finished run and its summary untouched
+    assert rows["siac/Pendulum-v1/seed0"].summary == {"final": 1.0}
+    assert {rows[key].status for key in added} == {"pending"}
+    assert _record(tmp_path, grown) == []  # the same grid again: nothing to add
+
+
+@pytest.mark.parametrize(("grown", "why"), [
+    (_grid("siac:l5", total_steps=6000), "differs in: total_steps); a grid can gain arms, tasks and seeds, but "
+                                         "not change its total_steps"),
+    (_grid("siac:l5", seeds="0"), "differs in: seeds); its run siac/Pendulum-v1/seed1 is not in the new one"),
+    (_grid("siac:l4"), "differs in: arms); its run siac/Pendulum-v1/seed0 would change in preset"),
+    (_grid("siac:l5:2", seeds="0-2"), "differs in: arms, seeds); its run siac/Pendulum-v1/seed0 would train in "
+                                      "the group siac/Pendulum-v1/seeds0,1 instead of siac/Pendulum-v1/seed0"),
+])
+def test_a_grid_that_would_change_a_recorded_run_is_another_grid(tmp_path, grown, why):
+    _record(tmp_path, _grid("siac:l5"))
+    with Store(tmp_path) as store:
+        before = store.rows(), store.definition()
+    with pytest.raises(UserError, match="holds a different grid") as error:
+        _record(tmp_path, grown)
+    assert why in str(error.value) and str(error.value).endswith("; choose another --out")
+    with Store(tmp_path) as store:
+        assert (store.rows(), store.definition()) == before
