@@ -14,7 +14,9 @@
 #   bash benchmarks/sample_efficiency.sh confirm PRESET [SEEDS]    (SEEDS: 104-107, or a part such as 104,105)
 #
 # A part of the seeds trains in its own process (the parts resume separately); the seeds of a preset must
-# be split the same way every time they are resumed.
+# be split the same way every time they are resumed. The confirmation compiles the update
+# (--compile-update: float32, the eager update to rounding, about 1.4x as fast on this CPU), both presets
+# alike.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
@@ -52,7 +54,7 @@ if [ "$1" = confirm ]; then
   part=${3:-104-107}
   mkdir -p "$runs/confirm"
   OMP_NUM_THREADS=1 siac train --env LunarLanderContinuous-v3 --preset "$preset" --total-steps "${TOTAL_STEPS:-150000}" \
-    --threads 1 --no-progress --seeds "$part" --out "$runs/confirm/$preset" >> "$runs/confirm/$preset-$part.log" 2>&1
+    --threads 1 --no-progress --compile-update --seeds "$part" --out "$runs/confirm/$preset" >> "$runs/confirm/$preset-$part.log" 2>&1
   exit 0
 fi
 for arm in "$@"; do
