@@ -81,10 +81,14 @@ def _register_builtin() -> None:
         register_algorithm(AlgorithmEntry(
             agent.algo, label, agent.config_class, module.PRESET_DESCRIPTIONS, module.DEFAULT_PRESET, module.preset,
             agent, learn_together))
-    from siac.anchors import algorithm_entries  # Stable-Baselines3's algorithms (optional packages)
+    # Stable-Baselines3's algorithms: importing these imports none of the optional packages
+    from siac.anchors.config import ANCHORS
+    from siac.anchors.sb3 import SB3Agent
 
-    for entry in algorithm_entries():
-        register_algorithm(entry)
+    for anchor in ANCHORS.values():
+        register_algorithm(AlgorithmEntry(
+            anchor.name, f"{anchor.description}, trained under this project's protocol", anchor.config_class,
+            anchor.presets, "zoo", anchor.make_config, SB3Agent))
 
 
 _register_builtin()

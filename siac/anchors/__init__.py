@@ -3,13 +3,3 @@
 hyperparameters read from the installed zoo. The packages are optional (the ``anchors`` extra); this
 package imports none of them until an anchor is built or a zoo file is read."""
 
-
-def algorithm_entries() -> list:
-    """The registry entries of the anchors: sb3-sac, sb3-td3, sb3-ppo, sb3-a2c, sb3-crossq and sb3-tqc."""
-    from siac.algos.registry import AlgorithmEntry
-
-    from .config import ANCHORS
-    from .sb3 import SB3Agent
-
-    return [AlgorithmEntry(a.name, f"{a.description}, trained under this project's protocol", a.config_class,
-                           a.presets, "zoo", a.make_config, SB3Agent) for a in ANCHORS.values()]

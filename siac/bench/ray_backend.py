@@ -28,8 +28,8 @@ from typing import Any, TextIO
 
 from siac.bench.grid import spec_from_json
 from siac.bench.progress import ProgressDisplay, interrupted, outcome
-from siac.bench.runner import log_path, train_group
 from siac.bench.store import Store
+from siac.bench.worker import log_path, train_group
 from siac.core.errors import UserError
 from siac.core.rundir import RunDirectory, RunStatus
 

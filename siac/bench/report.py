@@ -580,7 +580,7 @@ def _task_spaces(run: Run) -> tuple[ObservationSpec, int] | None:
 
 
 def main(argv: list[str]) -> int:
-    from siac.bench.runner import OneLineParser
+    from siac.core.errors import OneLineParser
 
     parser = OneLineParser(prog="siac report", description="Write a grid's (or a directory of runs') "
                                      "results as markdown and PNGs in the paper's presentation, with rliable's "

@@ -3,11 +3,12 @@ cluster: :mod:`siac.bench.ray_backend`), resumably; ``siac bench status`` and ``
 
 The bench process (the driver) validates the grid, records it in the results store (see
 :mod:`siac.bench.store`), then keeps up to ``--workers`` worker processes busy: it claims a run (with the
-other runs of its group, where the arm trains several seeds per process), spawns a process (one torch
-thread) that takes the claims over, refreshes their heartbeats and calls :func:`siac.run.train_seeds` on
-the runs' specs, which resumes each run directory from its checkpoint where there is one. The worker
-records the results itself, so a worker outlives a killed driver and still records its runs. Killed at
-any moment and started again, a bench resumes every unfinished run and never touches a finished one.
+other runs of its group, where the arm trains several seeds per process), spawns a worker process (one torch
+thread, :mod:`siac.bench.worker`) that takes the claims over, refreshes their heartbeats and calls
+:func:`siac.run.train_seeds` on the runs' specs, which resumes each run directory from its checkpoint where
+there is one. The worker records the results itself, so a worker outlives a killed driver and still
+records its runs. Killed at any moment and started again, a bench resumes every unfinished run and never
+touches a finished one.
 """
 
 from __future__ import annotations
@@ -17,90 +18,16 @@ import math
 import multiprocessing
 import os
 import sys
-import threading
 import time
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TextIO
 
 from siac.bench.grid import Grid, GridRun, spec_from_json, spec_to_json
 from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_line
 from siac.bench.store import STATUSES, STORE_NAME, Store
-from siac.core.errors import UserError
+from siac.bench.worker import log_path, work
+from siac.core.errors import OneLineParser, UserError
 from siac.core.rundir import RunDirectory, RunStatus
-from siac.run import RunSpec
-
-
-# -- the worker ---------------------------------------------------------------------------------------
-def _heartbeats(directory: Path, keys: list[str], pid: int, every_s: float, stop: threading.Event) -> None:
-    store = Store(directory)
-    try:
-        while not stop.wait(every_s):
-            for key in keys:
-                store.heartbeat(key, pid)
-    finally:
-        store.close()
-
-
-def already_finished(spec: RunSpec) -> dict[str, Any] | None:
-    """The summary of ``spec``'s run directory where it has finished at the spec's budget or beyond (it
-    finished before its result reached the store: nothing to redo), else None."""
-    record = RunDirectory(spec.out).load()
-    budget = (record.config or {}).get("total_steps")
-    if record.status is RunStatus.FINISHED and isinstance(budget, int) and budget >= spec.total_steps:
-        return record.summary
-    return None
-
-
-def train_group(specs: list[RunSpec], label: str) -> list[dict[str, Any]]:
-    """Train (or resume) runs that differ only in seed together, as ``siac train --seeds`` does, and return
-    their summaries in order; a run that has finished already is not trained again."""
-    from siac.run import train_seeds
-
-    summaries = [already_finished(spec) for spec in specs]
-    todo = [spec for spec, summary in zip(specs, summaries, strict=True) if summary is None]
-    if todo:
-        print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} training {label}", flush=True)
-        trained = iter(train_seeds(todo))
-        summaries = [next(trained) if summary is None else summary for summary in summaries]
-    return summaries
-
-
-def work(directory: str, keys: list[str], claimant: int, heartbeat_s: float, max_failures: int, log: str) -> None:
-    """Train the runs ``keys`` (one group) of the grid in ``directory`` together (a worker process's target)."""
-    with open(log, "a") as handle:
-        os.dup2(handle.fileno(), 1)
-        os.dup2(handle.fileno(), 2)
-    import torch
-
-    torch.set_num_threads(1)
-    pid, store = os.getpid(), Store(Path(directory))
-    keys = [key for key in keys if store.start(key, claimant, pid)]
-    if not keys:
-        return
-    stop = threading.Event()
-    beat = threading.Thread(target=_heartbeats, args=(Path(directory), keys, pid, heartbeat_s, stop), daemon=True)
-    beat.start()
-    try:
-        started = time.monotonic()
-        summaries = train_group([spec_from_json(store.row(key).spec) for key in keys],
-                                f"{', '.join(keys)} (pid {pid})")
-        for key, summary in zip(keys, summaries, strict=True):
-            store.finish(key, pid, summary, summary.get("wall_time_s", time.monotonic() - started))
-    except KeyboardInterrupt:
-        for key in keys:
-            store.release(key, pid)
-        raise SystemExit(130) from None
-    except BaseException as exc:
-        import traceback
-
-        traceback.print_exc()
-        for key in keys:
-            store.fail(key, pid, f"{type(exc).__name__}: {exc}".splitlines()[0][:500], max_failures)
-        raise SystemExit(1) from None
-    finally:
-        stop.set()
-        store.close()
-
 
 # -- the driver ---------------------------------------------------------------------------------------
 BACKENDS = ("local", "ray")
@@ -217,11 +144,6 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
             process.join(timeout=60)  # each worker saves its checkpoint and gives its claim back
         return interrupted(stream)
     return outcome(store, stream)
-
-
-def log_path(logs: Path, group: str) -> Path:
-    """The log file of the worker that trains ``group`` (its runs' output, attempt after attempt)."""
-    return logs / f"{group.replace('/', '__')}.log"
 
 
 def plan_text(grid: Grid, directory: Path) -> str:
@@ -400,14 +322,6 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-class OneLineParser(argparse.ArgumentParser):
-    """An argument parser whose errors are a :class:`UserError`: one line and exit status 2, like the other
-    errors of the command line."""
-
-    def error(self, message: str):
-        raise UserError(f"{self.prog}: {message}")
-
-
 def _attach_negative_numbers(argv: list[str]) -> list[str]:
     """``--option -1e3`` as ``--option=-1e3``: argparse takes a negative number written with an exponent for an
     option of its own and refuses it."""
@@ -460,5 +374,5 @@ def main(argv: list[str]) -> int:
                     heartbeat_s=args.heartbeat, backend=args.backend, address=args.address)
 
 
-__all__ = ["main", "check_driver_options", "run_grid", "work", "plan_text", "status_text", "adopt",
+__all__ = ["main", "check_driver_options", "run_grid", "plan_text", "status_text", "adopt",
            "protocol_mismatch", "progress_line"]

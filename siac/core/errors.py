@@ -7,6 +7,7 @@ non-zero without a traceback; anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+import argparse
 import errno
 import os
 from collections.abc import Iterator
@@ -26,6 +27,14 @@ def yaml_problem(exc: Exception) -> str:
 
 class UserError(Exception):
     """Base class for errors caused by user input rather than by a bug."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are a :class:`UserError`: one line and exit status 2, like the other
+    errors of the command line."""
+
+    def error(self, message: str):
+        raise UserError(f"{self.prog}: {message}")
 
 
 class ConfigError(UserError):
