@@ -15,8 +15,7 @@
 #
 # A part of the seeds trains in its own process (the parts resume separately); the seeds of a preset must
 # be split the same way every time they are resumed. The confirmation compiles the update
-# (--compile-update: float32, the eager update to rounding, about 1.4x as fast on this CPU), both presets
-# alike.
+# (--compile-update: float32, the eager update to rounding), both presets alike.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
