@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import pytest
 
 from siac.bench.grid import Grid, spec_from_json, spec_to_json
+from siac.bench.runner import record_grid
 from siac.bench.store import Store
 from siac.cli import main
 from siac.core.errors import UserError
@@ -211,8 +213,13 @@ def test_a_grid_grows_by_arms_tasks_and_seeds_keeping_its_recorded_runs(tmp_path
         before = {r.key: r for r in store.rows()}
     grown = Grid.from_dict({"envs": ["Pendulum-v1", "MountainCarContinuous-v0"], "seeds": "0-2",
                             "total_steps": 5000, "arms": [{"algo": "siac", "preset": "l5"}, {"algo": "ppo"}]})
-    added = _record(tmp_path, grown)
+    said = io.StringIO()
+    with Store(tmp_path) as store:
+        record_grid(store, grown, grown.runs(tmp_path), said)
+        added = [r.key for r in store.rows() if r.key not in before]
     assert added == [r.key for r in grown.runs(tmp_path) if r.key not in before] and len(added) == 12 - 2
+    assert said.getvalue() == (f"grid {tmp_path}: grows by 10 runs ({', '.join(added)}); the runs recorded there "
+                               "are kept\n")
     with Store(tmp_path) as store:
         rows = {r.key: r for r in store.rows()}
         assert store.definition() == grown.definition()
