@@ -9,13 +9,15 @@
 # Rerunning the same command resumes: finished runs are kept, unfinished ones continue from their last
 # checkpoint (`siac bench status DIR` shows where the grid stands). GRID and PPO_GRID name other grid
 # files (a smaller grid for a check); VENV the virtual environment (default .venv); an empty PPO_GRID skips
-# the companion grid.
+# the companion grid; WORKERS the number of local workers (default 2). A second `siac bench` on the same DIR
+# (e.g. `siac bench --grid GRID --out DIR --workers 1` once a core frees) claims the runs the first has not.
 #
 # Cost per seed, projected to 200,000 samplings from the CPU time of a short timed stretch right after each
 # arm's warm-up (1,000 samplings with their updates; PPO 2 rollouts of 16 x 1024), one torch thread, on a
 # 2-core AMD EPYC VM whose cores were busy with two other training runs and more (load average 5 to 8):
 # upper bounds. Evaluations add little (100 episodes took 4 to 7 s in SIAC's runs, 20 of them ~2 min).
 #   arm                  ms/sampling  core-h/seed  seeds  core-h
+#   siac-l5-sac-like            86.1         4.8      5    23.9   (as siac-l5: the same network and updates)
 #   siac-l5                     86.1         4.8      5    23.9   (its committed 300k runs reached 200k in 1.5-2.2 h)
 #   sb3-sac-zoo                 19.3         1.1      5     5.4
 #   sb3-sac-table-iv-a          12.8         0.7      3     2.1
@@ -23,12 +25,15 @@
 #   sb3-ppo-zoo                  0.16        0.01     3     0.03  (1,000,000 companion: ~0.05 + evaluations)
 #   sac-zoo                     18.0         1.0      3     3.0
 #   sb3-crossq-zoo             110.6         6.2      3    18.5   (5.7x SB3 SAC; ~2-3 core-h scaled as SIAC's)
-#   grid                                                   55     (~28 h with two workers; 37 core-h without CrossQ)
+#   grid                                                   79     (~40 h with two workers; 61 core-h without CrossQ)
 # SIAC's stretch costs 2.2-3.1x what its committed runs took per sampling, so the contention inflates these
 # figures about that much; CrossQ scaled alike stays under 4 core-hours per seed, hence it is in the grid
 # (last, so the other arms are claimed first). SIAC's five seeds train in one worker process
 # (seeds_per_process: 5 in the grid), which docs/performance.md measured at about 0.79x the time of
 # separate runs for four seeds on this CPU (1.26x the samplings/s); the other worker takes the other arms.
+# Batched that way SIAC costs far less than the table says: four seeds of l5-sac-like to 150,000 samplings
+# in one process took about 60 s per 1,000 samplings beside one other run (docs/sample-efficiency.md), so
+# five seeds to 200,000 should take 4-5 h.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
@@ -37,9 +42,9 @@ report=${2:-docs/reports/fig8-lunarlander}
 grid=${GRID:-benchmarks/grids/fig8-lunarlander.yaml}
 ppo_grid=${PPO_GRID-benchmarks/grids/fig8-lunarlander-ppo-1m.yaml}
 export OMP_NUM_THREADS=1
-siac bench --grid "$grid" --out "$dir" --workers 2
+siac bench --grid "$grid" --out "$dir" --workers "${WORKERS:-2}"
 siac report "$dir" --out "$report"
 if [ -n "$ppo_grid" ]; then
-  siac bench --grid "$ppo_grid" --out "$dir-ppo-1m" --workers 2
+  siac bench --grid "$ppo_grid" --out "$dir-ppo-1m" --workers "${WORKERS:-2}"
   siac report "$dir-ppo-1m" --out "$report/ppo-1m"
 fi
