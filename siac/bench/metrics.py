@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -109,18 +110,29 @@ def minimum_detectable_difference(std: float, n_per_arm: int, *, alpha: float = 
     return (student_t_quantile(1 - alpha / 2, df) + student_t_quantile(power, df)) * std * math.sqrt(2 / n_per_arm)
 
 
-def permutation_p_value(a: Sequence[float], b: Sequence[float]) -> float:
-    """Exact two-sided permutation p-value of the difference of means: the share of all relabellings of the
-    pooled seeds whose |difference| is at least the observed one. With 3 seeds per arm its smallest
-    possible value is 2/20 = 0.1."""
+def permutation_p_value(a: Sequence[float], b: Sequence[float],
+                        alternative: Literal["two-sided", "greater", "less"] = "two-sided") -> float:
+    """Exact permutation p-value of the difference of means mean(a) - mean(b): the share of all relabellings
+    of the pooled seeds whose difference is at least as extreme as the observed one. ``alternative``:
+    "two-sided" counts |difference| >= the observed |difference|; "greater" (a's mean above b's) counts
+    difference >= observed; "less" counts difference <= observed. With 3 seeds per arm the smallest possible
+    value is 2/20 = 0.1 two-sided and 1/20 = 0.05 one-sided."""
+    if alternative not in ("two-sided", "greater", "less"):
+        raise ValueError(f"alternative must be 'two-sided', 'greater' or 'less', got {alternative!r}")
     x, y = list(map(float, a)), list(map(float, b))
     pooled, n = x + y, len(x)
-    observed = abs(np.mean(x) - np.mean(y))
+    observed = float(np.mean(x) - np.mean(y))
+    tolerance = 1e-9 * max(1.0, abs(observed))
     total = sum(pooled)
     count = tries = 0
     for chosen in itertools.combinations(range(len(pooled)), n):
         first = sum(pooled[i] for i in chosen)
-        diff = abs(first / n - (total - first) / len(y))
-        count += diff >= observed - 1e-9 * max(1.0, observed)
+        diff = first / n - (total - first) / len(y)
+        if alternative == "two-sided":
+            count += abs(diff) >= abs(observed) - tolerance
+        elif alternative == "greater":
+            count += diff >= observed - tolerance
+        else:
+            count += diff <= observed + tolerance
         tries += 1
     return count / tries

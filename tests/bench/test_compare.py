@@ -47,6 +47,19 @@ def test_permutation_p_value_by_hand():
     assert permutation_p_value([0, 1], [10, 12]) == pytest.approx(2 / 6)
 
 
+def test_one_sided_permutation_p_value_counts_one_tail_by_hand():
+    # 3 vs 3 fully separated, a below b: the observed split alone is that low (1 of 20); every split is at
+    # least as high as it (20 of 20)
+    assert permutation_p_value([1, 2, 3], [4, 5, 6], "less") == pytest.approx(1 / 20)
+    assert permutation_p_value([1, 2, 3], [4, 5, 6], "greater") == pytest.approx(1.0)
+    assert permutation_p_value([4, 5, 6], [1, 2, 3], "greater") == pytest.approx(1 / 20)
+    # [0, 10] vs [1, 2]: +3.5; the six splits give -5.5, -4.5, -3.5, +3.5, +4.5, +5.5: 3 are >= +3.5, 4 <= it
+    assert permutation_p_value([0, 10], [1, 2], "greater") == pytest.approx(3 / 6)
+    assert permutation_p_value([0, 10], [1, 2], "less") == pytest.approx(4 / 6)
+    with pytest.raises(ValueError, match="alternative"):
+        permutation_p_value([1, 2], [3, 4], "two_sided")
+
+
 def test_difference_ci_of_constant_arms_is_their_difference_and_brackets_it_otherwise():
     assert difference_ci([5.0, 5.0], [3.0, 3.0]) == (2.0, 2.0)
     rng = np.random.default_rng(1)
@@ -110,6 +123,9 @@ def test_compare_two_arms(tmp_path, capsys):
     assert "A − B: -1,333 samplings (-36 % of B's mean)" in out
     # |sum of A's three - 9000| >= 2000 for 8 of the 20 splits of the pooled six
     assert "permutation p = 0.40" in out and "80 % power" not in out
+    # one-sided: A's three sum to at most 7,000 in 4 of the 20 splits (1,000 + 2,000 with each 4,000; 1,000 +
+    # 2,000 + 3,000)
+    assert "one-sided (A needs fewer) 0.20." in out
     assert "3 seed(s) count at their budget" in out  # one of A, two of B
     assert "the smallest they can be with 3 against 3 seeds is 0.10" in out
     # equal curves: a difference of 0 in the mean over evaluations, and no detectable difference to speak of
@@ -132,7 +148,7 @@ def test_compare_of_arms_that_never_reached_the_target_compares_their_returns(tm
     assert "No seed of either arm reached the target" in out
     assert "samplings (" not in out and "pooled per-seed std of" not in out  # a budget-only difference is no result
     # -575 - (-825) = +250; the observed split and its mirror are the only ones that extreme: 2 of 6
-    assert "A − B, mean over evaluations: +250.0;" in out and "permutation p = 0.33." in out
+    assert "A − B, mean over evaluations: +250.0;" in out and "permutation p = 0.33, one-sided (A above) 0.17." in out
     # pooled std of the curve means: sqrt((1250 + 1250) / 2) = 35.4
     assert "(pooled per-seed std 35.4)" in out
 
