@@ -3,25 +3,14 @@ and the shapes of the minibatches it builds. Its timings are measurements, not t
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 import torch
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+from tests.benchmarks.scripts import load
 
 
 def _script():
-    name = "compile_sizes"
-    if name not in sys.modules:
-        sys.path.insert(0, str(BENCHMARKS))  # the script imports its sibling env_speed, as it does when run
-        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / "compile_sizes.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+    return load("compile_sizes")
 
 
 def test_sizes_are_ranges_and_lists():

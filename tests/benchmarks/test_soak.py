@@ -3,24 +3,13 @@ worked out by hand."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+from tests.benchmarks.scripts import load
 
 
 def _script():
-    name = "soak"
-    if name not in sys.modules:
-        sys.path.insert(0, str(BENCHMARKS))  # the script imports its sibling env_speed, as it does when run
-        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / "soak.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+    return load("soak")
 
 
 def _rows(*readings: tuple[int, int | None, float]) -> list:
