@@ -5,12 +5,18 @@
 # under REPORT (default docs/reports/fig8-lunarlander).
 #
 #   bash benchmarks/fig8.sh [DIR] [REPORT]
+#   bash benchmarks/fig8.sh keep [DIR]       (copy the finished runs' records to KEEP, e.g. to commit them)
 #
 # Rerunning the same command resumes: finished runs are kept, unfinished ones continue from their last
-# checkpoint (`siac bench status DIR` shows where the grid stands). GRID and PPO_GRID name other grid
-# files (a smaller grid for a check); VENV the virtual environment (default .venv); an empty PPO_GRID skips
-# the companion grid; WORKERS the number of local workers (default 2). A second `siac bench` on the same DIR
-# (e.g. `siac bench --grid GRID --out DIR --workers 1` once a core frees) claims the runs the first has not.
+# checkpoint (`siac bench status DIR` shows where the grid stands). The finished runs' records (their run
+# directories without checkpoints) live in KEEP (default benchmarks/results/fig8-lunarlander, KEEP-ppo-1m
+# for the companion grid): `keep` copies them there (`siac bench export`), and every start first restores
+# into DIR the ones DIR lacks, so a fresh checkout trains only what is not kept yet. A run killed before it
+# finished starts again from its beginning on a machine that did not keep DIR. GRID and PPO_GRID name other
+# grid files (a smaller grid for a check); VENV the virtual environment (default .venv); an empty PPO_GRID
+# skips the companion grid; WORKERS the number of local workers (default 2). A second `siac bench` on the
+# same DIR (e.g. `siac bench --grid GRID --out DIR --workers 1` once a core frees) claims the runs the
+# first has not.
 #
 # Cost per seed, projected to 200,000 samplings from the CPU time of a short timed stretch right after each
 # arm's warm-up (1,000 samplings with their updates; PPO 2 rollouts of 16 x 1024), one torch thread, on a
@@ -28,23 +34,45 @@
 #   grid                                                   79     (~40 h with two workers; 61 core-h without CrossQ)
 # SIAC's stretch costs 2.2-3.1x what its committed runs took per sampling, so the contention inflates these
 # figures about that much; CrossQ scaled alike stays under 4 core-hours per seed, hence it is in the grid
-# (last, so the other arms are claimed first). SIAC's five seeds train in one worker process
-# (seeds_per_process: 5 in the grid), which docs/performance.md measured at about 0.79x the time of
-# separate runs for four seeds on this CPU (1.26x the samplings/s); the other worker takes the other arms.
-# Batched that way SIAC costs far less than the table says: four seeds of l5-sac-like to 150,000 samplings
-# in one process took about 60 s per 1,000 samplings beside one other run (docs/sample-efficiency.md), so
-# five seeds to 200,000 should take 4-5 h.
+# (last, so the other arms are claimed first). Each SIAC seed trains alone with its update compiled (the
+# grid file says why): one seed to 150,000 samplings took about an hour on one core uncompiled, and the
+# compiled update is about 1.4x as fast (docs/performance.md), so a seed to 200,000 should take about an
+# hour.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
-dir=${1:-runs/fig8}
-report=${2:-docs/reports/fig8-lunarlander}
+export OMP_NUM_THREADS=1
+keep=${KEEP:-benchmarks/results/fig8-lunarlander}
 grid=${GRID:-benchmarks/grids/fig8-lunarlander.yaml}
 ppo_grid=${PPO_GRID-benchmarks/grids/fig8-lunarlander-ppo-1m.yaml}
-export OMP_NUM_THREADS=1
+
+restore() {  # KEPT DIR: copy each kept run DIR/runs lacks (kept runs are finished; DIR's own are not touched)
+  [ -d "$1" ] || return 0
+  find "$1" -name summary.json | sort | while read -r summary; do
+    run=$(dirname "$summary")
+    target="$2/runs/${run#"$1"/}"
+    if [ ! -e "$target" ]; then
+      mkdir -p "$(dirname "$target")"
+      cp -r "$run" "$target"
+    fi
+  done
+}
+
+if [ "${1:-}" = keep ]; then
+  dir=${2:-runs/fig8}
+  siac bench export "$dir" "$keep"
+  [ -n "$ppo_grid" ] && [ -d "$dir-ppo-1m" ] && siac bench export "$dir-ppo-1m" "$keep-ppo-1m"
+  exit 0
+fi
+dir=${1:-runs/fig8}
+report=${2:-docs/reports/fig8-lunarlander}
+restore "$keep" "$dir"
 siac bench --grid "$grid" --out "$dir" --workers "${WORKERS:-2}"
+siac bench export "$dir" "$keep"
 siac report "$dir" --out "$report"
 if [ -n "$ppo_grid" ]; then
+  restore "$keep-ppo-1m" "$dir-ppo-1m"
   siac bench --grid "$ppo_grid" --out "$dir-ppo-1m" --workers "${WORKERS:-2}"
+  siac bench export "$dir-ppo-1m" "$keep-ppo-1m"
   siac report "$dir-ppo-1m" --out "$report/ppo-1m"
 fi

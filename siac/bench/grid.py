@@ -71,6 +71,12 @@ def _path_component(text: str) -> str:
     return text.replace(":", "_").replace("/", "_")
 
 
+def run_path(root: Path, arm: str, env: str, seed: int) -> Path:
+    """Where a grid keeps the run of ``arm`` on ``env`` with ``seed`` under ``root``: root/<arm>/<env>/seed<s>
+    (``root`` is DIR/runs, or where ``siac bench export`` copies the finished runs)."""
+    return Path(root) / arm / _path_component(env) / f"seed{seed}"
+
+
 @dataclass(frozen=True)
 class Arm:
     name: str
@@ -217,7 +223,7 @@ class Grid:
                     group = (f"{arm.name}/{env}/seed{chunk[0]}" if len(chunk) == 1
                              else f"{arm.name}/{env}/seeds{','.join(map(str, chunk))}")
                     for seed in chunk:
-                        out = Path(directory) / "runs" / arm.name / _path_component(env) / f"seed{seed}"
+                        out = run_path(Path(directory) / "runs", arm.name, env, seed)
                         spec = RunSpec(env=env, algo=arm.algo, preset=arm.preset, overrides=arm.overrides,
                                        seed=seed, total_steps=self.total_steps, eval_every=self.eval_every,
                                        eval_episodes=self.eval_episodes, target=self.target,
@@ -271,4 +277,4 @@ def spec_from_json(text: str) -> RunSpec:
     return RunSpec(**fields)
 
 
-__all__ = ["Arm", "Grid", "GridRun", "parse_seeds", "spec_to_json", "spec_from_json"]
+__all__ = ["Arm", "Grid", "GridRun", "parse_seeds", "run_path", "spec_to_json", "spec_from_json"]

@@ -1,5 +1,6 @@
 """``siac bench``: train a grid with local worker processes (or, with ``--backend ray``, as tasks on a Ray
-cluster: :mod:`siac.bench.ray_backend`), resumably; ``siac bench status`` and ``siac bench adopt``.
+cluster: :mod:`siac.bench.ray_backend`), resumably; ``siac bench status``, ``siac bench adopt`` and
+``siac bench export``.
 
 The bench process (the driver) validates the grid, records it in the results store (see
 :mod:`siac.bench.store`), then keeps up to ``--workers`` worker processes busy: it claims a run (with the
@@ -9,6 +10,11 @@ thread, :mod:`siac.bench.worker`) that takes the claims over, refreshes their he
 there is one. The worker records the results itself, so a worker outlives a killed driver and still
 records its runs. Killed at any moment and started again, a bench resumes every unfinished run and never
 touches a finished one.
+
+``siac bench export DIR DEST`` copies the record of each finished run (its run directory without the
+checkpoints) to DEST/<arm>/<env>/seed<s>, the layout of DIR/runs: a grid trained in pieces on machines that
+do not keep their files keeps its finished runs that way (committed, for instance), and a fresh directory
+whose runs/ is restored from DEST trains only the rest, since a worker only reopens a finished run.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from siac.bench.grid import Grid, GridRun, spec_from_json, spec_to_json
+from siac.bench.grid import Grid, GridRun, run_path, spec_from_json, spec_to_json
 from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_line
 from siac.bench.store import STATUSES, STORE_NAME, Store
 from siac.bench.worker import log_path, work
@@ -291,11 +297,34 @@ def adopt(directory: Path, run_dirs: list[Path], stream: TextIO | None = None) -
     return 2 if refused else 0
 
 
+def export(directory: Path, destination: Path, stream: TextIO | None = None) -> int:
+    """Copy the record of every finished run of the grid in ``directory`` to
+    ``destination``/<arm>/<env>/seed<s> (see the module's docstring); the number of runs copied."""
+    stream = sys.stdout if stream is None else stream
+    with Store(Path(directory)) as store:
+        rows = store.rows()
+    copied = 0
+    for row in rows:
+        if row.status != "finished" or row.run_dir is None:
+            continue
+        run = RunDirectory(row.run_dir)
+        if run.status() is not RunStatus.FINISHED:
+            print(f"not copied: {row.key}: {row.run_dir} no longer holds a finished run", file=stream)
+            continue
+        run.copy_record(run_path(Path(destination), row.arm, row.env, row.seed))
+        copied += 1
+    unfinished = sum(r.status != "finished" for r in rows)
+    print(f"copied {copied} finished run(s) of {directory} to {destination} ({unfinished} not finished)",
+          file=stream)
+    return copied
+
+
 # -- command line -------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="siac bench", description="Train a grid of algorithms x tasks x seeds under one evaluation protocol "
-        "(resumable); `siac bench status DIR`, `siac bench adopt DIR RUN_DIR...`.")
+        "(resumable); `siac bench status DIR`, `siac bench adopt DIR RUN_DIR...`, `siac bench export DIR DEST` (the "
+        "finished runs without their checkpoints).")
     parser.add_argument("--grid", type=Path, help="YAML grid file (arms with presets and overrides)")
     parser.add_argument("--algos", help="comma-separated algorithms, one arm each with its default preset")
     parser.add_argument("--envs", help="comma-separated environment ids")
@@ -349,6 +378,11 @@ def main(argv: list[str]) -> int:
         if len(argv) < 3:
             raise UserError("usage: siac bench adopt DIR RUN_DIR [RUN_DIR ...]")
         return adopt(Path(argv[1]), [Path(p) for p in argv[2:]])
+    if argv and argv[0] == "export":
+        if len(argv) != 3:
+            raise UserError("usage: siac bench export DIR DEST")
+        export(Path(argv[1]), Path(argv[2]))
+        return 0
     parser = _parser()
     parser.__class__ = OneLineParser
     args = parser.parse_args(_attach_negative_numbers(argv))
@@ -374,5 +408,5 @@ def main(argv: list[str]) -> int:
                     heartbeat_s=args.heartbeat, backend=args.backend, address=args.address)
 
 
-__all__ = ["main", "check_driver_options", "run_grid", "plan_text", "status_text", "adopt",
+__all__ = ["main", "check_driver_options", "run_grid", "plan_text", "status_text", "adopt", "export",
            "protocol_mismatch", "progress_line"]

@@ -51,6 +51,7 @@ import csv
 import enum
 import json
 import os
+import shutil
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +90,9 @@ RESUMABLE_KEYS = {"total_steps", "progress", "tensorboard", "threads", "video", 
 DEFAULT_KEEP_CHECKPOINTS = 3
 #: The run directory's files that are written through a temporary file (:func:`_temporary`).
 _REPLACED_FILES = ("config.yaml", "format.json", "summary.json", "evaluations.csv", "progress.csv")
+#: A run's record: every file of its directory but the checkpoints and TensorBoard's logs. This is what is
+#: kept of a finished run (:meth:`RunDirectory.copy_record`), committed beside a report and read by it.
+RECORD_FILES = (*_REPLACED_FILES, "learning_curve.png")
 
 
 def _temporary(path: Path) -> Path:
@@ -625,6 +629,30 @@ class RunDirectory:
 
     def status(self) -> RunStatus:
         return self.load().status
+
+    def copy_record(self, destination: str | Path) -> list[Path]:
+        """Copy this run's record (:data:`RECORD_FILES`, no checkpoint) into ``destination``, created where
+        needed, each file replaced whole; the files written. A directory holding the record of a finished
+        run reads as finished there too (:meth:`load`), so training it again only reopens it."""
+        destination = Path(destination)
+        with writing(destination):
+            destination.mkdir(parents=True, exist_ok=True)
+        written = []
+        for name in RECORD_FILES:
+            source = self.path / name
+            if not source.is_file():
+                continue
+            target = destination / name
+            tmp = _temporary(target)
+            with writing(target, "; its previous version is kept" if target.exists() else ""):
+                try:
+                    shutil.copyfile(source, tmp)
+                    os.replace(tmp, target)
+                except BaseException:
+                    tmp.unlink(missing_ok=True)
+                    raise
+            written.append(target)
+        return written
 
 
 _MISSING = object()

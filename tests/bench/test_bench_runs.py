@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from siac.bench.grid import Grid
-from siac.bench.runner import adopt, run_grid, status_text
+from siac.bench.runner import adopt, export, run_grid, status_text
 from siac.bench.store import Store
 from siac.core.rundir import RunDirectory
 
@@ -114,6 +115,28 @@ def test_adopt_refuses_a_longer_run_for_a_shorter_grid(finished_grid, tmp_path, 
     assert "siac-tiny/Pendulum-v1/seed0: total_steps: 300 != 200" in capsys.readouterr().out
     with Store(shorter) as store:
         assert store.row("siac-tiny/Pendulum-v1/seed0").status == "pending"
+
+
+def test_exported_finished_runs_restore_into_a_fresh_directory_without_training(finished_grid, tmp_path, capsys):
+    grid, directory = finished_grid
+    kept = tmp_path / "kept"
+    assert export(directory, kept) == 4
+    assert "copied 4 finished run(s)" in capsys.readouterr().out
+    for arm in ("siac-tiny", "ppo-tiny"):
+        for seed in (0, 1):
+            run = directory / "runs" / arm / "Pendulum-v1" / f"seed{seed}"
+            copy = kept / arm / "Pendulum-v1" / f"seed{seed}"
+            assert sorted(p.name for p in copy.iterdir()) == sorted(
+                p.name for p in run.iterdir() if p.is_file())  # the record, no checkpoints/
+            assert (run / "checkpoints").is_dir() and not (copy / "checkpoints").exists()
+            assert RunDirectory(copy).load().summary == RunDirectory(run).load().summary
+    fresh = tmp_path / "fresh"
+    shutil.copytree(kept, fresh / "runs")
+    restored = _hashes(fresh / "runs")
+    assert run_grid(grid, fresh, workers=2, heartbeat_s=1, stale_after_s=20, poll_s=0.5) == 0
+    assert _hashes(fresh / "runs") == restored  # reopened, not trained again
+    with Store(fresh) as store, Store(directory) as original:
+        assert [(r.status, r.summary) for r in store.rows()] == [(r.status, r.summary) for r in original.rows()]
 
 
 def test_killed_mid_grid_resumes_unfinished_runs_from_checkpoints(tmp_path):
