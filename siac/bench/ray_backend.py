@@ -111,7 +111,7 @@ def _reason(exc: BaseException) -> str:
 
 
 def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_failures: int, stale_after_s: float,
-          heartbeat_s: float, poll_s: float, stream: TextIO) -> int:
+          heartbeat_s: float, poll_s: float, stream: TextIO, arms: list[str] | None = None) -> int:
     """Train the grid's runs as Ray tasks until every run has finished or failed; the status as
     :func:`siac.bench.runner.run_grid` returns it."""
     pid = os.getpid()
@@ -125,7 +125,7 @@ def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_f
     try:
         while True:
             while len(in_flight) < workers:
-                rows = store.claim(stale_after_s, max_failures, pid=pid)
+                rows = store.claim(stale_after_s, max_failures, pid=pid, arms=arms)
                 if not rows:
                     break
                 rows = [r for r in rows if store.start(r.key, pid, pid)]
@@ -147,7 +147,7 @@ def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_f
                 _record(store, ray, ref, keys, pid, max_failures)
             display.show(store, workers, stale_after_s)
             if not in_flight:
-                if all(r.status in ("finished", "failed") for r in store.rows()):
+                if all(r.status in ("finished", "failed") for r in store.rows() if arms is None or r.arm in arms):
                     break
                 time.sleep(poll_s)  # the rest are held by another bench
     except KeyboardInterrupt:

@@ -68,18 +68,21 @@ def check_driver_options(*, workers: int | None, retries: int, stale_after_s: fl
 
 def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries: int = 1,
              stale_after_s: float = 600.0, heartbeat_s: float = 30.0, poll_s: float = 2.0,
-             stream: TextIO | None = None, backend: str = "local", address: str | None = None) -> int:
+             stream: TextIO | None = None, backend: str = "local", address: str | None = None,
+             arms: list[str] | None = None) -> int:
     """Train ``grid`` in ``directory`` until every run has finished or failed; 0 if all finished, 1 if some
     failed, 130 if interrupted. ``backend`` "local" runs ``workers`` (default 1) local worker processes;
     "ray" runs the runs as tasks on the Ray cluster at ``address`` (see :mod:`siac.bench.ray_backend`), at
-    most ``workers`` at once (default: the cluster's CPUs).
+    most ``workers`` at once (default: the cluster's CPUs). ``arms`` (names) trains only those arms' runs,
+    the whole grid being recorded all the same; this bench then ends when they have all finished or failed.
 
     Raises:
-        UserError: the grid is invalid, the directory holds another grid, or the Ray cluster cannot be
-            reached (before any run starts).
+        UserError: the grid is invalid, an arm of ``arms`` is not in it, the directory holds another grid,
+            or the Ray cluster cannot be reached (before any run starts).
     """
     check_driver_options(workers=workers, retries=retries, stale_after_s=stale_after_s, heartbeat_s=heartbeat_s,
                          backend=backend, address=address)
+    check_arms(grid, arms)
     stream = sys.stderr if stream is None else stream
     directory = Path(directory).resolve()
     runs = grid.validate(directory)
@@ -95,12 +98,29 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
             with Store(directory) as store:
                 return ray_backend.drive(store, directory, ray, workers=workers, max_failures=retries + 1,
                                          stale_after_s=stale_after_s, heartbeat_s=heartbeat_s, poll_s=poll_s,
-                                         stream=stream)
+                                         stream=stream, arms=arms)
         finally:
             ray.shutdown()
     with Store(directory, create=True) as store:
         record_grid(store, grid, runs, stream)
-        return _drive(store, directory, workers or 1, retries + 1, stale_after_s, heartbeat_s, poll_s, stream)
+        return _drive(store, directory, workers or 1, retries + 1, stale_after_s, heartbeat_s, poll_s, stream,
+                      arms)
+
+
+def check_arms(grid: Grid, arms: list[str] | None) -> None:
+    """Refuse (UserError) an ``--arms`` selection that is empty or names an arm the grid does not have."""
+    if arms is None:
+        return
+    names = [arm.name for arm in grid.arms]
+    unknown = [a for a in arms if a not in names]
+    if not arms or unknown:
+        raise UserError(f"--arms: {'no arm given' if not arms else 'unknown arm ' + ', '.join(unknown)}; "
+                        f"the grid's arms are {', '.join(names)}")
+
+
+def selected(rows: list, arms: list[str] | None) -> list:
+    """The rows of ``arms`` (all where None): the runs a bench with ``--arms`` waits for."""
+    return rows if arms is None else [r for r in rows if r.arm in arms]
 
 
 def record_grid(store: Store, grid: Grid, runs: list[GridRun], stream: TextIO) -> None:
@@ -114,7 +134,7 @@ def record_grid(store: Store, grid: Grid, runs: list[GridRun], stream: TextIO) -
 
 
 def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale_after_s: float,
-           heartbeat_s: float, poll_s: float, stream: TextIO) -> int:
+           heartbeat_s: float, poll_s: float, stream: TextIO, arms: list[str] | None = None) -> int:
     context = multiprocessing.get_context("spawn")
     os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the workers
     logs = directory / "logs"
@@ -131,7 +151,7 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
                             store.fail(key, process.pid, f"worker process exited with code {process.exitcode}",
                                        max_failures)
             while len(active) < workers:
-                rows = store.claim(stale_after_s, max_failures)
+                rows = store.claim(stale_after_s, max_failures, arms=arms)
                 if not rows:
                     break
                 keys = tuple(r.key for r in rows)
@@ -141,7 +161,7 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
                 process.start()
                 active[keys] = process
             display.show(store, workers, stale_after_s)
-            rows = store.rows()
+            rows = selected(store.rows(), arms)
             if not active and all(r.status in ("finished", "failed") for r in rows):
                 break
             time.sleep(poll_s)
@@ -342,6 +362,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="local: worker processes on this machine; ray: one Ray task per run on the cluster at "
                         "--address (the ray extra)")
     parser.add_argument("--address", help="the Ray cluster's address, HOST:PORT (as `ray start --head` prints it)")
+    parser.add_argument("--arms", help="comma-separated arm names: train only these arms' runs (the whole grid is "
+                        "recorded; this bench ends when they are done), e.g. to give a core short runs")
     parser.add_argument("--retries", type=int, default=1, help="retries of a crashed run before it is failed")
     parser.add_argument("--stale-after", type=float, default=600.0, help="seconds without heartbeat for a stale claim")
     parser.add_argument("--heartbeat", type=float, default=30.0, help="seconds between a worker's heartbeats")
@@ -401,12 +423,14 @@ def main(argv: list[str]) -> int:
                                  **{k: v for k, v in protocol.items() if v is not None})
     check_driver_options(workers=args.workers, retries=args.retries, stale_after_s=args.stale_after,
                          heartbeat_s=args.heartbeat, backend=args.backend, address=args.address)
+    arms = None if args.arms is None else [a for a in args.arms.split(",") if a]
+    check_arms(grid, arms)
     if args.dry_run:
         print(plan_text(grid, args.out))
         return 0
     return run_grid(grid, args.out, workers=args.workers, retries=args.retries, stale_after_s=args.stale_after,
-                    heartbeat_s=args.heartbeat, backend=args.backend, address=args.address)
+                    heartbeat_s=args.heartbeat, backend=args.backend, address=args.address, arms=arms)
 
 
-__all__ = ["main", "check_driver_options", "run_grid", "plan_text", "status_text", "adopt", "export",
+__all__ = ["main", "check_arms", "check_driver_options", "run_grid", "plan_text", "status_text", "adopt", "export",
            "protocol_mismatch", "progress_line"]

@@ -33,7 +33,7 @@ import os
 import socket
 import sqlite3
 import time
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -230,17 +230,19 @@ class Store:
                 return r
         raise KeyError(key)
 
-    def claim(self, stale_after_s: float, max_failures: int, pid: int | None = None) -> list[RunRow]:
+    def claim(self, stale_after_s: float, max_failures: int, pid: int | None = None,
+              arms: Collection[str] | None = None) -> list[RunRow]:
         """Take a pending run (or one whose claim is stale) for ``pid`` (default: this process), with every
         other claimable run of its group, in one transaction; the runs taken, in the grid's order (none when
-        there is nothing to take). A run that has failed ``max_failures`` times becomes ``failed`` instead."""
+        there is nothing to take). ``arms``: take only runs of these arms (None: of any). A run that has
+        failed ``max_failures`` times becomes ``failed`` instead."""
         pid = os.getpid() if pid is None else pid
         now = time.time()
         with self.transaction() as db:
             group = None
             taken = []
             for row in self.rows():
-                if group is not None and row.group != group:
+                if (group is not None and row.group != group) or (arms is not None and row.arm not in arms):
                     continue
                 if row.status == "pending" or row.stale(stale_after_s, now):
                     if row.failures >= max_failures:

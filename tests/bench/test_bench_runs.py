@@ -17,6 +17,7 @@ import pytest
 from siac.bench.grid import Grid
 from siac.bench.runner import adopt, export, run_grid, status_text
 from siac.bench.store import Store
+from siac.core.errors import UserError
 from siac.core.rundir import RunDirectory
 
 REPO = Path(__file__).resolve().parents[2]
@@ -137,6 +138,18 @@ def test_exported_finished_runs_restore_into_a_fresh_directory_without_training(
     assert _hashes(fresh / "runs") == restored  # reopened, not trained again
     with Store(fresh) as store, Store(directory) as original:
         assert [(r.status, r.summary) for r in store.rows()] == [(r.status, r.summary) for r in original.rows()]
+
+
+def test_a_bench_given_arms_trains_only_them_and_ends(tmp_path):
+    grid = Grid.from_yaml(_grid_file(tmp_path, 300))
+    assert run_grid(grid, tmp_path / "g", workers=2, heartbeat_s=1, stale_after_s=20, poll_s=0.3,
+                    arms=["ppo-tiny"]) == 0
+    with Store(tmp_path / "g") as store:
+        status = {r.key: r.status for r in store.rows()}
+    assert status == {"siac-tiny/Pendulum-v1/seed0": "pending", "siac-tiny/Pendulum-v1/seed1": "pending",
+                      "ppo-tiny/Pendulum-v1/seed0": "finished", "ppo-tiny/Pendulum-v1/seed1": "finished"}
+    with pytest.raises(UserError, match="unknown arm sac-tiny; the grid's arms are siac-tiny, ppo-tiny"):
+        run_grid(grid, tmp_path / "g", arms=["sac-tiny"])
 
 
 def test_killed_mid_grid_resumes_unfinished_runs_from_checkpoints(tmp_path):

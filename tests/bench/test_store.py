@@ -89,6 +89,17 @@ def test_a_claim_takes_every_claimable_run_of_a_group_and_nothing_else(tmp_path)
     store.close()
 
 
+def test_a_claim_limited_to_some_arms_takes_only_their_runs(tmp_path):
+    store = Store(tmp_path, create=True)
+    store.initialise('{"grid": 1}', [(f"{arm}/E/seed{i}", arm, "E", i, "{}", f"runs/{arm}{i}", f"{arm}/E/seed{i}")
+                                     for arm in ("slow", "quick") for i in range(2)])
+    assert [r.key for r in store.claim(600, 2, arms=["quick"])] == ["quick/E/seed0"]
+    assert [r.key for r in store.claim(600, 2, arms=["quick"])] == ["quick/E/seed1"]
+    assert store.claim(600, 2, arms=["quick"]) == []
+    assert [r.key for r in store.claim(600, 2)] == ["slow/E/seed0"]
+    store.close()
+
+
 def test_a_store_written_before_groups_opens_with_each_run_its_own_group(tmp_path):
     import sqlite3
 
