@@ -14,9 +14,10 @@
 # into DIR the ones DIR lacks, so a fresh checkout trains only what is not kept yet. A run killed before it
 # finished starts again from its beginning on a machine that did not keep DIR. GRID and PPO_GRID name other
 # grid files (a smaller grid for a check); VENV the virtual environment (default .venv); an empty PPO_GRID
-# skips the companion grid; WORKERS the number of local workers (default 2). A second `siac bench` on the
-# same DIR (e.g. `siac bench --grid GRID --out DIR --workers 1` once a core frees) claims the runs the
-# first has not.
+# skips the companion grid; WORKERS the number of local workers (default 2); ARMS (comma-separated arm
+# names) trains only those arms of the grid, and not the companion grid, e.g. short SB3 runs in the time a
+# SIAC seed would not finish. A second `siac bench` on the same DIR (e.g. `siac bench --grid GRID --out DIR
+# --workers 1` once a core frees) claims the runs the first has not.
 #
 # Cost per seed, projected to 200,000 samplings from the CPU time of a short timed stretch right after each
 # arm's warm-up (1,000 samplings with their updates; PPO 2 rollouts of 16 x 1024), one torch thread, on a
@@ -67,10 +68,10 @@ fi
 dir=${1:-runs/fig8}
 report=${2:-docs/reports/fig8-lunarlander}
 restore "$keep" "$dir"
-siac bench --grid "$grid" --out "$dir" --workers "${WORKERS:-2}"
+siac bench --grid "$grid" --out "$dir" --workers "${WORKERS:-2}" ${ARMS:+--arms "$ARMS"}
 siac bench export "$dir" "$keep"
 siac report "$dir" --out "$report"
-if [ -n "$ppo_grid" ]; then
+if [ -n "$ppo_grid" ] && [ -z "${ARMS:-}" ]; then
   restore "$keep-ppo-1m" "$dir-ppo-1m"
   siac bench --grid "$ppo_grid" --out "$dir-ppo-1m" --workers "${WORKERS:-2}"
   siac bench export "$dir-ppo-1m" "$keep-ppo-1m"
