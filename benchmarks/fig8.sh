@@ -31,14 +31,17 @@
 #   sb3-td3-zoo                 14.1         0.8      3     2.3
 #   sb3-ppo-zoo                  0.16        0.01     3     0.03  (1,000,000 companion: ~0.05 + evaluations)
 #   sac-zoo                     18.0         1.0      3     3.0
-#   sb3-crossq-zoo             110.6         6.2      3    18.5   (5.7x SB3 SAC; ~2-3 core-h scaled as SIAC's)
-#   grid                                                   79     (~40 h with two workers; 61 core-h without CrossQ)
-# SIAC's stretch costs 2.2-3.1x what its committed runs took per sampling, so the contention inflates these
-# figures about that much; CrossQ scaled alike stays under 4 core-hours per seed, hence it is in the grid
-# (last, so the other arms are claimed first). Each SIAC seed trains alone with its update compiled (the
-# grid file says why): one seed to 150,000 samplings took about an hour on one core uncompiled, and the
-# compiled update is about 1.4x as fast (docs/performance.md), so a seed to 200,000 should take about an
-# hour.
+#   grid                                                   61     (upper bounds; 25-30 core-h by the run times below)
+# SIAC's stretch costs 2.2-3.1x what its committed runs took per sampling (its uncompiled 300k runs reached
+# 200k in 1.5-2.2 h), so for SIAC the contention inflated these figures about that much; SB3's were not
+# inflated: zoo SAC's committed 150,000-sampling runs (benchmarks/results/sac-check/sb3) took 2,708-2,994 s
+# for three seeds (18-20 ms per sampling, the stretch's figure) and 5,473 s for one. SB3's CrossQ
+# (sb3-crossq-zoo) is not in the grid: one of its steps costs 5.5-5.7x SB3 SAC's (docs/performance.md and a
+# stretch of 110.6 ms per sampling), about 6 core-h per seed at 200,000 samplings, above the 4 core-h per
+# seed the comparison allows it; `- {algo: sb3-crossq, preset: zoo, name: sb3-crossq-zoo}` grows the grid
+# by it where that can be afforded. Each SIAC seed trains alone with its update compiled (the grid file
+# says why; the compiled update is about 1.4x as fast for one seed, docs/performance.md), so a piece of the
+# grid takes one to two hours of one core.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"

@@ -7,7 +7,7 @@
 # compiled (float32, equal to the eager update up to rounding: docs/performance.md), as in the
 # confirmation of docs/sample-efficiency.md. Arms are claimed in the order listed: `l5-sac-like` (the
 # candidate of docs/sample-efficiency.md, not the paper) and zoo SAC first, since that comparison needs
-# only them.
+# only them. SB3's CrossQ is left out for its cost (benchmarks/fig8.sh says how much).
 envs: [LunarLanderContinuous-v3]
 seeds: 0-2
 total_steps: 200000
@@ -22,4 +22,3 @@ arms:
   - {algo: sb3-td3, preset: zoo, name: sb3-td3-zoo}
   - {algo: sb3-ppo, preset: zoo, name: sb3-ppo-zoo}
   - {algo: sac, preset: zoo-lunarlander, name: sac-zoo}
-  - {algo: sb3-crossq, preset: zoo, name: sb3-crossq-zoo}
