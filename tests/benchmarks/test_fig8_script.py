@@ -11,18 +11,10 @@ import sys
 from pathlib import Path
 
 from siac.bench.store import Store
+from tests.bench.test_bench_runs import GRID
 
 REPO = Path(__file__).resolve().parents[2]
-TINY = """envs: [Pendulum-v1]
-seeds: 0-1
-total_steps: 200
-eval_every: 100
-eval_episodes: 1
-checkpoint_every: 100
-arms:
-  - {algo: siac, preset: l5-no-mixed, name: siac-tiny, overrides: {width: 16, warmup_steps: 64, round_steps: 50,
-      iterations: 5, batch_size: 16, buffer_size: 1024}}
-"""
+TINY = GRID.format(steps=200).split("  - {algo: ppo")[0]  # its SIAC arm alone
 
 
 def _fig8(tmp_path: Path, *args: str) -> str:
