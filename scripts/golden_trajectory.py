@@ -39,7 +39,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # tests.platforms, also when this file runs as a script
     sys.path.insert(0, str(REPO))
-from tests.platforms import AMD_AVX512, INTEL_AVX512, current_platform  # noqa: E402
+from tests.platforms import AMD_AVX2, AMD_AVX512, INTEL_AVX512, current_platform  # noqa: E402
 
 GOLDEN_DIR = REPO / "tests" / "golden"
 FORMAT = 1
@@ -48,6 +48,7 @@ FORMAT = 1
 RECORDS = {
     INTEL_AVX512: GOLDEN_DIR / "siac_trajectory.json",
     AMD_AVX512: GOLDEN_DIR / "siac_trajectory-amd.json",
+    AMD_AVX2: GOLDEN_DIR / "siac_trajectory-amd-avx2.json",
 }
 
 LUNAR_LANDER_ID = "GoldenLunarLanderContinuous-v3"

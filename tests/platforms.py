@@ -11,6 +11,7 @@ import torch
 
 INTEL_AVX512 = ("x86_64", "GenuineIntel", "AVX512", "2.13.0+cpu")
 AMD_AVX512 = ("x86_64", "AuthenticAMD", "AVX512", "2.13.0+cpu")
+AMD_AVX2 = ("x86_64", "AuthenticAMD", "AVX2", "2.13.0+cpu")
 
 
 def cpu_vendor() -> str:

@@ -29,6 +29,7 @@ REPO = Path(__file__).resolve().parents[2]
 GOLDEN_SHA256 = {
     "siac_trajectory.json": "b86e2189680805a3d8054531a9ffe2865221d473c8472f5b20e5f8520543da9b",
     "siac_trajectory-amd.json": "f73b81ad1ac0b73de184c9f84f4e191fb10d8372af6d8e5bd5aae8cd5073ce47",
+    "siac_trajectory-amd-avx2.json": "bebd5dcf63b21900d9881ca61b5c62ecc4bd181853cfd2b2d30c11b61345cf50",
 }
 
 
