@@ -45,6 +45,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
+# This checkout's code, also when it is a worktree pinned at a commit that uses another checkout's .venv.
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 export OMP_NUM_THREADS=1
 keep=${KEEP:-benchmarks/results/fig8-lunarlander}
 grid=${GRID:-benchmarks/grids/fig8-lunarlander.yaml}
