@@ -100,15 +100,20 @@ def _temporary(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp")
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
+def _atomic_write(path: Path, fill: Callable[[Path], object]) -> None:
+    """Replace ``path`` whole by what ``fill`` writes to its temporary file (removed if that fails)."""
     tmp = _temporary(path)
     with writing(path, "; its previous version is kept" if path.exists() else ""):
         try:
-            tmp.write_text(text)
+            fill(tmp)
             os.replace(tmp, path)
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    _atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def _complete_length(data: bytes) -> int:
@@ -643,14 +648,7 @@ class RunDirectory:
             if not source.is_file():
                 continue
             target = destination / name
-            tmp = _temporary(target)
-            with writing(target, "; its previous version is kept" if target.exists() else ""):
-                try:
-                    shutil.copyfile(source, tmp)
-                    os.replace(tmp, target)
-                except BaseException:
-                    tmp.unlink(missing_ok=True)
-                    raise
+            _atomic_write(target, lambda tmp, source=source: shutil.copyfile(source, tmp))
             written.append(target)
         return written
 
