@@ -13,8 +13,12 @@ evaluations and checkpoints and the sample accounting are the project's:
   after each multiple of ``eval_every`` samplings, and uses our evaluator: the same episodes and initial
   states as every other algorithm, actions ``model.predict(obs, deterministic=True)`` (observations
   normalized by VecNormalize's statistics of that moment where ``normalize`` is on).
-* SB3 ends at the first boundary at or after ``total_steps`` (a last rollout is not cut short), so
-  ``total_env_steps`` can exceed ``--total-steps`` by less than one collection phase.
+* A run never samples past its budget: at ``total_steps`` samplings (rounded up to a whole DummyVecEnv
+  step) a collection phase that is not complete is cut short and left untrained, and the run ends with the
+  networks of the last complete phase. So an on-policy run of the zoo's PPO on LunarLanderContinuous (16 ×
+  1024 samplings per rollout) ends at 200,000 trained on 196,608, where SB3 alone would go on to 212,992 and
+  give its last evaluation more samplings than the budget allows every other algorithm. Off-policy runs
+  with ``train_freq`` 1 step complete a phase at every step, so they are not changed by this.
 * Ctrl-C is noticed at the next boundary, so a checkpoint is always taken between two phases.
 
 A checkpoint (checkpoints/last.pt) holds our context and schedule, SB3's saved model (``model.save``), its
@@ -262,7 +266,8 @@ class SB3Agent(Agent):
 
     # -- training -----------------------------------------------------------------------------------
     def learn(self, total_steps: int) -> SB3Agent:
-        """Train until SB3's first update boundary at or after ``total_steps`` samplings."""
+        """Train for ``total_steps`` samplings (rounded up to a whole DummyVecEnv step); a collection phase
+        the budget cuts short is not trained on."""
         with TrainingSession(self, total_steps, PROGRESS_FIELDS) as session:
             self._session = session
             for schedule in self.schedules.values():
@@ -278,6 +283,10 @@ class SB3Agent(Agent):
 
     def on_step(self, steps: int) -> None:
         self._session.bar.advance(steps)
+
+    def past_budget(self) -> bool:
+        """Whether the samplings have reached the session's budget."""
+        return self.env_steps >= self._session.total_steps
 
     def on_boundary(self) -> None:
         """After an update phase: log, evaluate and checkpoint when due; notice Ctrl-C."""
@@ -389,6 +398,9 @@ def _session_callback(agent: SB3Agent):
     class SessionCallback(BaseCallback):
         def _on_step(self) -> bool:
             agent.on_step(self.training_env.num_envs)
+            if agent.past_budget() and not _completes_phase(self.locals):
+                _keep_observation(self.model, self.locals)
+                return False
             return True
 
         def _on_rollout_start(self) -> None:
@@ -398,6 +410,30 @@ def _session_callback(agent: SB3Agent):
             agent.on_boundary()
 
     return SessionCallback()
+
+
+def _keep_observation(model, collecting: dict[str, Any]) -> None:
+    """Record the observation of the step a cut phase ends on, as SB3 would after storing it, so that a later
+    ``learn`` on the same model acts from where the environments stand."""
+    model._last_obs = collecting["new_obs"]
+    if "n_rollout_steps" in collecting:
+        model._last_episode_starts = collecting["dones"]
+    elif model.get_vec_normalize_env() is not None:
+        model._last_original_obs = model.get_vec_normalize_env().get_original_obs()
+
+
+def _completes_phase(collecting: dict[str, Any]) -> bool:
+    """Whether the step SB3 has just taken completes its collection phase, after which SB3 updates.
+
+    ``collecting`` is the local state of SB3's ``collect_rollouts`` at the callback: on-policy, ``n_steps``
+    steps of ``n_rollout_steps`` are stored before this one; off-policy, ``num_collected_steps`` counts this
+    step and ``num_collected_episodes`` does not yet count the episodes it ended (``dones``)."""
+    from stable_baselines3.common.utils import should_collect_more_steps
+
+    if "n_rollout_steps" in collecting:
+        return collecting["n_steps"] + 1 >= collecting["n_rollout_steps"]
+    episodes = collecting["num_collected_episodes"] + int(np.sum(collecting["dones"]))
+    return not should_collect_more_steps(collecting["train_freq"], collecting["num_collected_steps"], episodes)
 
 
 __all__ = ["SB3Agent", "PROGRESS_FIELDS", "LOG_EVERY", "anchor_of", "resolve_hyperparameters"]

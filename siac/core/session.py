@@ -144,8 +144,8 @@ class TrainingSession:
 
     def _check_budget(self, run_dir: RunDirectory) -> None:
         """Refuse to lower a run's budget below the samplings it has done: config.yaml would then record a
-        budget the run has overshot. (A run may end a little beyond its budget, at an update boundary of
-        Stable-Baselines3, so that alone is not refused.)"""
+        budget the run has overshot. (A run may end a little beyond its budget, at a whole step of a vector
+        of environments, so that alone is not refused.)"""
         done, recorded = self.agent.env_steps, (run_dir.read_config() or {}).get("total_steps")
         if isinstance(recorded, int) and self.total_steps < recorded and done > self.total_steps:
             raise RunDirectoryError(

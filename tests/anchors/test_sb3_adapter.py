@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from siac.anchors.zoo import ZooError
@@ -25,18 +26,20 @@ def tiny(algo, tmp_path, n_envs, eval_every=90, total=300, **overrides):
 
 
 def boundaries(algo, n_envs, total):
-    """The samplings after each update phase: one DummyVecEnv step (n_envs samplings) for SAC with
-    train_freq 1, a rollout of 16 steps of each environment for PPO."""
+    """The samplings after each update phase (one DummyVecEnv step of n_envs samplings for SAC with
+    train_freq 1, a rollout of 16 steps of each environment for PPO) up to the budget, and the end: the
+    budget rounded up to a whole DummyVecEnv step, where a rollout the budget cuts short ends the run."""
     phase = n_envs * (16 if algo == "sb3-ppo" else 1)
-    return list(range(phase, total + phase, phase))
+    end = math.ceil(total / n_envs) * n_envs
+    return [b for b in range(phase, end, phase)] + [end]
 
 
 def expected_points(algo, n_envs, eval_every, total):
     points, bounds = [], boundaries(algo, n_envs, total)
-    end = next(b for b in bounds if b >= total)
+    end = bounds[-1]
     for k in range(1, total // eval_every + 1):
         point = next(b for b in bounds if b >= k * eval_every)
-        if point <= end and point not in points:
+        if point not in points:
             points.append(point)
     if points[-1] != end:
         points.append(end)  # the session's evaluation at the end
@@ -61,6 +64,27 @@ def test_evaluations_at_the_first_update_boundary_after_each_point(algo, n_envs,
     assert record.summary["total_env_steps"] == sb3_steps == end
     assert all(r.size == 2 for r in record.evaluations.episode_returns)
     assert [int(r["env_steps"]) for r in record.progress][-1] == end
+
+
+@pytest.mark.parametrize(("total", "rollouts"), [(40, 2), (48, 3)])
+def test_an_on_policy_rollout_cut_short_by_the_budget_is_not_trained_on(total, rollouts, tmp_path):
+    """PPO collects rollouts of 16 samplings here and makes 10 epochs of one minibatch on each: a budget of 40
+    stops the third rollout at 40 untrained (SB3 alone would finish it, to 48); a budget of 48 completes it."""
+    need("stable_baselines3")
+    spec = tiny("sb3-ppo", tmp_path, 1, eval_every=20, total=total)
+    agent = build_agents([spec])[0]
+    try:
+        agent.learn(spec.total_steps)
+        assert agent.model.num_timesteps == total
+        assert agent.model._n_updates == 10 * rollouts
+        assert np.array_equal(agent.model._last_obs, agent.model.env._obs_from_buf())  # where the environment stands
+        agent.learn(64)  # a longer budget on the same model goes on from where the environment stands
+        assert agent.model.num_timesteps == 64 and agent.model._n_updates == 10 * (rollouts + 1)
+    finally:
+        agent.close()
+    record = RunDirectory(spec.out).load()
+    assert record.summary["gradient_steps"] == 10 * (rollouts + 1)
+    assert record.evaluations.env_steps.tolist() == [32, total, 64]
 
 
 def test_resume_continues_from_the_checkpoint(tmp_path):
