@@ -28,6 +28,7 @@ from typing import Any, TextIO
 
 from siac.bench.grid import spec_from_json
 from siac.bench.progress import ProgressDisplay, interrupted, outcome
+from siac.bench.runner import settled
 from siac.bench.store import Store
 from siac.bench.worker import log_path, train_group
 from siac.core.errors import UserError
@@ -147,7 +148,7 @@ def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_f
                 _record(store, ray, ref, keys, pid, max_failures)
             display.show(store, workers, stale_after_s)
             if not in_flight:
-                if all(r.status in ("finished", "failed") for r in store.rows() if arms is None or r.arm in arms):
+                if settled(store.rows(), arms):
                     break
                 time.sleep(poll_s)  # the rest are held by another bench
     except KeyboardInterrupt:

@@ -118,9 +118,9 @@ def check_arms(grid: Grid, arms: list[str] | None) -> None:
                         f"the grid's arms are {', '.join(names)}")
 
 
-def selected(rows: list, arms: list[str] | None) -> list:
-    """The rows of ``arms`` (all where None): the runs a bench with ``--arms`` waits for."""
-    return rows if arms is None else [r for r in rows if r.arm in arms]
+def settled(rows: list, arms: list[str] | None) -> bool:
+    """Whether every run a bench waits for (the rows of ``arms``; all where None) has finished or failed."""
+    return all(r.status in ("finished", "failed") for r in rows if arms is None or r.arm in arms)
 
 
 def record_grid(store: Store, grid: Grid, runs: list[GridRun], stream: TextIO) -> None:
@@ -161,8 +161,7 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
                 process.start()
                 active[keys] = process
             display.show(store, workers, stale_after_s)
-            rows = selected(store.rows(), arms)
-            if not active and all(r.status in ("finished", "failed") for r in rows):
+            if not active and settled(store.rows(), arms):
                 break
             time.sleep(poll_s)
     except KeyboardInterrupt:

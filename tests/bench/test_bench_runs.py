@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from siac.bench.grid import Grid
-from siac.bench.runner import adopt, export, run_grid, status_text
+from siac.bench.runner import adopt, export, run_grid, settled, status_text
 from siac.bench.store import Store
 from siac.core.errors import UserError
 from siac.core.rundir import RunDirectory
@@ -150,6 +150,17 @@ def test_a_bench_given_arms_trains_only_them_and_ends(tmp_path):
                       "ppo-tiny/Pendulum-v1/seed0": "finished", "ppo-tiny/Pendulum-v1/seed1": "finished"}
     with pytest.raises(UserError, match="unknown arm sac-tiny; the grid's arms are siac-tiny, ppo-tiny"):
         run_grid(grid, tmp_path / "g", arms=["sac-tiny"])
+
+
+def test_a_bench_is_settled_when_its_arms_runs_have_finished_or_failed():
+    class Row:
+        def __init__(self, arm, status):
+            self.arm, self.status = arm, status
+
+    rows = [Row("a", "finished"), Row("a", "failed"), Row("b", "running"), Row("c", "pending")]
+    assert settled(rows, ["a"])
+    assert not settled(rows, ["a", "b"]) and not settled(rows, ["c"]) and not settled(rows, None)
+    assert settled(rows[:2], None)
 
 
 def test_killed_mid_grid_resumes_unfinished_runs_from_checkpoints(tmp_path):
