@@ -17,7 +17,7 @@ import torch
 from siac import SIAC, SIACConfig, preset
 from siac.core.checkpoint import load_checkpoint
 from siac.core.errors import CheckpointError, NonFiniteLossError, RunDirectoryError
-from tests.platforms import AMD_AVX512, INTEL_AVX512, current_platform
+from tests.platforms import AMD_AVX2, AMD_AVX512, INTEL_AVX512, current_platform
 
 TINY = dict(mixed_exploration=False, width=16, warmup_steps=64, round_steps=50, iterations=10, batch_size=16,
             buffer_size=1024)
@@ -260,7 +260,8 @@ def test_custom_env_through_module_form():
 
 #: The version-1 checkpoint of each platform (tests/platforms.py), written on it by the code before the shared
 #: off-policy loop (commit c584685), since a fresh run only equals it bit for bit on the same platform.
-VERSION_1_CHECKPOINTS = {INTEL_AVX512: "checkpoint-v1-siac-l5.pt", AMD_AVX512: "checkpoint-v1-siac-l5-amd.pt"}
+VERSION_1_CHECKPOINTS = {INTEL_AVX512: "checkpoint-v1-siac-l5.pt", AMD_AVX512: "checkpoint-v1-siac-l5-amd.pt",
+                         AMD_AVX2: "checkpoint-v1-siac-l5-amd-avx2.pt"}
 
 
 def test_a_version_1_checkpoint_resumes_exactly_like_a_current_one(tmp_path):
