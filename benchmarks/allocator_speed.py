@@ -1,12 +1,15 @@
-"""What siac.core.allocator's fixed mmap threshold costs in training speed: one SIAC agent (preset l5, the
-paper's width) trains round after round in one process, alternating glibc's mmap threshold between the
-fixed 128 KiB and 32 MiB (the ceiling glibc's own adjustment moves it to) from one round to the next, and
-the wall time of each round is compared between the two settings.
+"""What glibc's mmap threshold fixed at 128 KiB (``SIAC_MALLOC_TUNING=flat``, siac.core.allocator) costs in
+training speed against the default ``trim``: the same agent trains in fresh processes that alternate the two
+settings, and the CPU time (user and system) of the same samplings after the warm-up is compared. The cost
+of a low threshold is the kernel's: it maps, zeroes and unmaps the pages of every large tensor each time one
+is made, so system time shows it where wall time on a busy machine would blur it. Each setting needs its own
+process: switched inside one, the heap already holds free blocks of the right sizes and serves the tensors
+from them whatever the threshold.
 
-    SIAC_MALLOC_TUNING=0 python benchmarks/allocator_speed.py [--rounds 12] [--iterations 200] [--json out.json]
+    python benchmarks/allocator_speed.py [--algo siac] [--preset l5] [--set KEY=VALUE ...] \\
+        [--pairs 2] [--steps 1000] [--json out.json]
 
-(``SIAC_MALLOC_TUNING=0`` keeps the training session from fixing the threshold itself.) Not a test: it
-prints measurements and asserts nothing.
+Not a test: it prints measurements and asserts nothing.
 """
 
 from __future__ import annotations
@@ -14,50 +17,92 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
+import resource
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 from env_speed import cpu_model
 
-from siac import SIAC, preset
 from siac.core import allocator
 
-SETTINGS = {"fixed 128 KiB": allocator.MMAP_THRESHOLD_BYTES, "32 MiB": 32 * 2**20}
+SETTINGS = ("flat", "trim")
+
+
+def parse_set(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"--set takes KEY=VALUE, got {text!r}")
+    return key, yaml.safe_load(value)
+
+
+def warmup_of(agent) -> int:
+    """The samplings before an agent's first update: its configuration's warm-up, or SB3's learning_starts."""
+    config = getattr(agent, "config", None)
+    for value in (getattr(config, "warmup_steps", None), getattr(config, "learning_starts", None),
+                  getattr(agent, "hyperparameters", {}).get("learning_starts")):
+        if isinstance(value, int):
+            return value
+    return 0
+
+
+def child(args: argparse.Namespace, overrides: dict) -> None:
+    """Train past the warm-up and one untimed stretch of ``--steps``, then time ``--steps`` more."""
+    from siac.run import RunSpec, build_agents
+
+    torch.set_num_threads(1)
+    spec = RunSpec(env=args.env, algo=args.algo, preset=args.preset, overrides=overrides, seed=100,
+                   total_steps=10**9, eval_every=10**9, eval_episodes=1, checkpoint_every=10**9, progress=False)
+    agent = build_agents([spec])[0]
+    steps = warmup_of(agent) + args.steps
+    agent.learn(steps)
+    before = resource.getrusage(resource.RUSAGE_SELF)
+    agent.learn(steps + args.steps)
+    after = resource.getrusage(resource.RUSAGE_SELF)
+    agent.close()
+    print(json.dumps({"mode": allocator.mode(), "user_s": after.ru_utime - before.ru_utime,
+                      "system_s": after.ru_stime - before.ru_stime,
+                      "minor_faults": after.ru_minflt - before.ru_minflt}))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--rounds", type=int, default=12, help="timed rounds (half under each setting)")
-    parser.add_argument("--iterations", type=int, default=200, help="K0, the updates of a round")
+    parser.add_argument("--algo", default="siac", help="any algorithm siac train takes (default siac)")
+    parser.add_argument("--preset", default="l5", help="its preset (default l5)")
+    parser.add_argument("--set", type=parse_set, action="append", default=[], metavar="KEY=VALUE",
+                        help="a field override, e.g. learning_starts=1000 (repeatable)")
+    parser.add_argument("--env", default="LunarLanderContinuous-v3")
+    parser.add_argument("--pairs", type=int, default=2, help="processes per setting, alternating")
+    parser.add_argument("--steps", type=int, default=1000, help="samplings timed in each process")
     parser.add_argument("--json", help="write the measurements here")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if os.environ.get(allocator.DISABLE_VARIABLE) != "0":
-        parser.error(f"run with {allocator.DISABLE_VARIABLE}=0 so that training leaves the threshold alone")
-    torch.set_num_threads(1)
-    config = preset("l5", iterations=args.iterations, mixed_exploration=False)
-    agent = SIAC("LunarLanderContinuous-v3", config, seed=100, progress=False)
-    steps = config.warmup_steps + config.round_steps
-    agent.learn(steps)  # the warm-up and one untimed round
-    times: dict[str, list[float]] = {name: [] for name in SETTINGS}
-    for i in range(args.rounds):
-        name = list(SETTINGS)[i % 2]
-        if not allocator.set_mmap_threshold(SETTINGS[name]):
-            parser.error("needs glibc")
-        steps += config.round_steps
-        start = time.perf_counter()
-        agent.learn(steps)
-        times[name].append(time.perf_counter() - start)
-    medians = {name: float(np.median(t)) for name, t in times.items()}
-    ratio = medians["fixed 128 KiB"] / medians["32 MiB"]
-    for name, t in times.items():
-        print(f"{name:>14}: median {medians[name]:.2f} s per round over {len(t)} rounds "
-              f"({', '.join(f'{x:.2f}' for x in t)})")
-    print(f"fixed threshold / 32 MiB: {ratio:.3f} (above 1: the fixed threshold is slower)")
+    overrides = dict(args.set)
+    if args.child:
+        child(args, overrides)
+        return
+    runs: dict[str, list[dict]] = {mode: [] for mode in SETTINGS}
+    for i in range(2 * args.pairs):
+        mode = SETTINGS[i % 2]
+        env = {**os.environ, allocator.TUNING_VARIABLE: mode, "OMP_NUM_THREADS": "1"}
+        done = subprocess.run([sys.executable, __file__, *sys.argv[1:], "--child"], env=env, check=True,
+                              capture_output=True, text=True, cwd=Path(__file__).parent)
+        runs[mode].append(json.loads(done.stdout.strip().splitlines()[-1]))
+        r = runs[mode][-1]
+        print(f"{mode}: user {r['user_s']:.1f} s, system {r['system_s']:.1f} s, {r['minor_faults']:,} page faults")
+    cpu = {mode: [r["user_s"] + r["system_s"] for r in rs] for mode, rs in runs.items()}
+    medians = {mode: float(np.median(t)) for mode, t in cpu.items()}
+    ratio = medians["flat"] / medians["trim"]
+    print(f"{args.algo} ({args.preset}, {overrides}), {args.steps:,} samplings timed per process: "
+          f"CPU s flat {medians['flat']:.1f}, trim {medians['trim']:.1f}; flat / trim {ratio:.2f}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"cpu": cpu_model(), "torch": torch.__version__, "iterations": args.iterations,
-                       "round_seconds": times, "median_s": medians, "ratio_fixed_to_32mib": ratio,
+            json.dump({"algo": args.algo, "preset": args.preset, "overrides": overrides, "env": args.env,
+                       "steps": args.steps, "cpu": cpu_model(), "torch": torch.__version__, "runs": runs,
+                       "median_cpu_s": medians, "ratio_flat_to_trim": ratio,
                        "load_average_at_end": list(os.getloadavg())}, f, indent=2)
 
 

@@ -1,20 +1,24 @@
-"""Keep a long run's resident memory flat under glibc's allocator.
+"""Keep a long run's resident memory flat under glibc's allocator, at a price in speed only where asked.
 
 PyTorch allocates CPU tensors with ``posix_memalign`` (64-byte alignment). Before glibc 2.38, an aligned
 request is served by carving a slightly larger block out of the heap, so the block a freed tensor leaves
 behind is a little too small for the next tensor of the same size, and the heap creeps upwards with free
 holes in it: in a SIAC soak run the bytes in use stayed at 132 MiB while the free bytes inside the heap grew
-by about 25 MiB per 100,000 samplings (docs/reliability.md, "Soak"). Two settings stop it:
+by about 25 MiB per 100,000 samplings (docs/reliability.md, "Soak"). Two settings hold it back:
 
-* :func:`tune_for_long_runs` fixes glibc's mmap threshold at 128 KiB, its initial value. glibc raises
-  the threshold every time a large block is freed (up to 32 MiB), which moves the update's large temporaries
-  into the fragmenting heap; fixed, they stay in their own mappings.
 * :func:`release_free_heap` hands the whole free pages inside the heap back to the system
   (``malloc_trim(0)``); the training session calls it once per round, and it runs at most once every
   :data:`RELEASE_INTERVAL_S` seconds, because a trim of a large heap takes milliseconds and a round of SAC's
-  zoo presets is a single sampling.
+  zoo presets is a single sampling. Alone, it held the heap's growth to about 3 MiB per 100,000 samplings.
+* :func:`tune_for_long_runs` fixes glibc's mmap threshold at 128 KiB, its initial value. glibc raises
+  the threshold every time a large block is freed (up to 32 MiB), which moves the update's large temporaries
+  into the fragmenting heap; fixed, they stay in their own mappings, and with the release the heap grew by
+  about 0.1 MiB per 100,000. But then every tensor of 128 KiB or more is mapped, zeroed and unmapped by the
+  kernel each time it is made: SB3's SAC with the zoo's 400-300 networks and batches of 256 spent about half
+  again as much CPU time per update (docs/performance.md).
 
-Both do nothing outside glibc, and nothing when the environment variable ``SIAC_MALLOC_TUNING`` is ``0``.
+The environment variable ``SIAC_MALLOC_TUNING`` chooses: ``trim`` (the default) the release alone, ``flat``
+(or ``1``) both, ``0`` neither. Nothing is done outside glibc.
 """
 
 from __future__ import annotations
@@ -26,8 +30,12 @@ import os
 import platform
 import time
 
-DISABLE_VARIABLE = "SIAC_MALLOC_TUNING"
-"""Set to 0 to leave glibc's allocator as it is."""
+from .errors import ConfigError
+
+TUNING_VARIABLE = "SIAC_MALLOC_TUNING"
+"""``trim`` (default): release the heap's free pages once a round; ``flat`` (or ``1``): also fix the mmap
+threshold; ``0``: leave glibc's allocator as it is."""
+MODES = {"trim": "trim", "flat": "flat", "1": "flat", "0": "off"}
 MMAP_THRESHOLD_BYTES = 128 * 1024
 """Blocks of at least this size get their own mapping (glibc's initial threshold, kept from moving)."""
 RELEASE_INTERVAL_S = 5.0
@@ -66,9 +74,18 @@ def heap_info() -> HeapInfo | None:
     return None if libc is None or not hasattr(libc, "mallinfo2") else libc.mallinfo2()
 
 
+def mode() -> str:
+    """The tuning this process asks for: ``trim``, ``flat`` or ``off`` (``SIAC_MALLOC_TUNING``; ``off``
+    outside glibc)."""
+    value = os.environ.get(TUNING_VARIABLE, "trim").strip().lower()
+    if value not in MODES:
+        raise ConfigError(f"{TUNING_VARIABLE} must be trim, flat or 0, got {value!r}")
+    return MODES[value] if _glibc() is not None else "off"
+
+
 def enabled() -> bool:
-    """Whether the tuning applies in this process: glibc, and not switched off by ``SIAC_MALLOC_TUNING=0``."""
-    return os.environ.get(DISABLE_VARIABLE, "1") != "0" and _glibc() is not None
+    """Whether any tuning applies in this process: glibc, and not switched off by ``SIAC_MALLOC_TUNING=0``."""
+    return mode() != "off"
 
 
 def set_mmap_threshold(nbytes: int) -> bool:
@@ -80,8 +97,9 @@ def set_mmap_threshold(nbytes: int) -> bool:
 
 @functools.cache
 def tune_for_long_runs() -> bool:
-    """Fix glibc's mmap threshold at :data:`MMAP_THRESHOLD_BYTES` (once per process); whether it was set."""
-    return enabled() and set_mmap_threshold(MMAP_THRESHOLD_BYTES)
+    """Under ``SIAC_MALLOC_TUNING=flat``, fix glibc's mmap threshold at :data:`MMAP_THRESHOLD_BYTES` (once per
+    process); whether it was set."""
+    return mode() == "flat" and set_mmap_threshold(MMAP_THRESHOLD_BYTES)
 
 
 def release_free_heap(now: float | None = None) -> bool:

@@ -1,5 +1,6 @@
-"""siac.core.allocator: the heap stays flat under the allocation pattern of training (large short-lived
-tensors beside small long-lived ones), and the tuning can be switched off. Each case runs in its own
+"""siac.core.allocator: under ``flat`` the heap stays flat under the allocation pattern of training (large
+short-lived tensors beside small long-lived ones); ``trim``, the default, only releases free pages; and the
+tuning can be switched off. Each case runs in its own
 interpreter, since glibc's settings hold for the whole process."""
 
 import json
@@ -11,6 +12,7 @@ import sys
 import pytest
 
 from siac.core import allocator
+from siac.core.errors import ConfigError
 
 glibc = platform.libc_ver()
 pytestmark = pytest.mark.skipif(glibc[0] != "glibc", reason="the tuning applies to glibc only")
@@ -33,7 +35,7 @@ print(json.dumps({"tuned": tuned, "heap_growth_mib": (allocator.heap_info().aren
 
 
 def run_pattern(tuning: str) -> dict:
-    env = {**os.environ, allocator.DISABLE_VARIABLE: tuning}
+    env = {**os.environ, allocator.TUNING_VARIABLE: tuning}
     out = subprocess.run([sys.executable, "-c", PATTERN], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout)
 
@@ -42,17 +44,37 @@ def test_with_the_tuning_the_heap_does_not_grow_under_the_training_pattern():
     """Without the tuning, glibc 2.36 grew this heap by 16 to 457 MiB (free space inside it) in repeated runs,
     too variable to assert; with it, by under 0.2 MiB. The threshold at glibc's 32 MiB ceiling grows it by
     over 100 MiB, so the bound below fails for a threshold that is not fixed low."""
-    result = run_pattern("1")
+    result = run_pattern("flat")
     assert result["tuned"] is True
     assert result["heap_growth_mib"] < 4
+    assert run_pattern("1")["tuned"] is True  # the older spelling of flat
+
+
+def test_the_default_releases_free_pages_and_leaves_the_threshold_to_glibc(monkeypatch):
+    """The default does not fix the threshold, since a fixed 128 KiB maps, zeroes and unmaps every large
+    tensor each time it is made (about half again the CPU time of SB3's SAC with the zoo's networks)."""
+    assert run_pattern("trim")["tuned"] is False
+    env = {k: v for k, v in os.environ.items() if k != allocator.TUNING_VARIABLE}
+    out = subprocess.run([sys.executable, "-c", PATTERN], env=env, capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout)["tuned"] is False
+    monkeypatch.delenv(allocator.TUNING_VARIABLE, raising=False)
+    monkeypatch.setattr(allocator, "_last_release", -float("inf"))
+    assert allocator.mode() == "trim" and allocator.release_free_heap(now=1e9)
 
 
 def test_the_switch_turns_both_settings_off(monkeypatch):
-    monkeypatch.setenv(allocator.DISABLE_VARIABLE, "0")
+    monkeypatch.setenv(allocator.TUNING_VARIABLE, "0")
     assert not allocator.enabled()
     assert not allocator.release_free_heap(now=1e9)
-    monkeypatch.setenv(allocator.DISABLE_VARIABLE, "1")
+    assert run_pattern("0")["tuned"] is False
+    monkeypatch.setenv(allocator.TUNING_VARIABLE, "flat")
     assert allocator.enabled()
+
+
+def test_an_unknown_tuning_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv(allocator.TUNING_VARIABLE, "fast")
+    with pytest.raises(ConfigError, match="SIAC_MALLOC_TUNING must be trim, flat or 0, got 'fast'"):
+        allocator.mode()
 
 
 def test_releases_are_at_least_the_interval_apart(monkeypatch):
@@ -63,7 +85,7 @@ def test_releases_are_at_least_the_interval_apart(monkeypatch):
     assert allocator.release_free_heap(now=start + allocator.RELEASE_INTERVAL_S)
 
 
-def test_a_training_session_fixes_the_threshold_and_asks_for_a_release_once_a_round(monkeypatch, tmp_path):
+def test_a_training_session_applies_the_tuning_and_asks_for_a_release_once_a_round(monkeypatch, tmp_path):
     from siac import SIAC, preset
 
     calls = {"tune": 0, "release": 0}
