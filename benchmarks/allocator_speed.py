@@ -20,6 +20,7 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -54,18 +55,24 @@ def child(args: argparse.Namespace, overrides: dict) -> None:
     from siac.run import RunSpec, build_agents
 
     torch.set_num_threads(1)
-    spec = RunSpec(env=args.env, algo=args.algo, preset=args.preset, overrides=overrides, seed=100,
-                   total_steps=10**9, eval_every=10**9, eval_episodes=1, checkpoint_every=10**9, progress=False)
-    agent = build_agents([spec])[0]
-    steps = warmup_of(agent) + args.steps
-    agent.learn(steps)
+    with tempfile.TemporaryDirectory() as out:
+        spec = RunSpec(env=args.env, algo=args.algo, preset=args.preset, overrides=overrides, seed=100,
+                       total_steps=10**9, eval_every=10**9, eval_episodes=1, checkpoint_every=10**9,
+                       progress=False, out=Path(out) / "run")
+        usage = timed_training(build_agents([spec])[0], args.steps)
+    print(json.dumps({"mode": allocator.mode(), **usage}))
+
+
+def timed_training(agent, steps: int) -> dict[str, float]:
+    """Train ``agent`` past its warm-up and ``steps`` untimed samplings; the CPU use of ``steps`` more."""
+    untimed = warmup_of(agent) + steps
+    agent.learn(untimed)
     before = resource.getrusage(resource.RUSAGE_SELF)
-    agent.learn(steps + args.steps)
+    agent.learn(untimed + steps)
     after = resource.getrusage(resource.RUSAGE_SELF)
     agent.close()
-    print(json.dumps({"mode": allocator.mode(), "user_s": after.ru_utime - before.ru_utime,
-                      "system_s": after.ru_stime - before.ru_stime,
-                      "minor_faults": after.ru_minflt - before.ru_minflt}))
+    return {"user_s": after.ru_utime - before.ru_utime, "system_s": after.ru_stime - before.ru_stime,
+            "minor_faults": after.ru_minflt - before.ru_minflt}
 
 
 def main() -> None:
@@ -88,8 +95,10 @@ def main() -> None:
     for i in range(2 * args.pairs):
         mode = SETTINGS[i % 2]
         env = {**os.environ, allocator.TUNING_VARIABLE: mode, "OMP_NUM_THREADS": "1"}
-        done = subprocess.run([sys.executable, __file__, *sys.argv[1:], "--child"], env=env, check=True,
+        done = subprocess.run([sys.executable, __file__, *sys.argv[1:], "--child"], env=env,
                               capture_output=True, text=True, cwd=Path(__file__).parent)
+        if done.returncode != 0:
+            sys.exit(f"the {mode} process failed:\n{done.stderr[-3000:]}")
         runs[mode].append(json.loads(done.stdout.strip().splitlines()[-1]))
         r = runs[mode][-1]
         print(f"{mode}: user {r['user_s']:.1f} s, system {r['system_s']:.1f} s, {r['minor_faults']:,} page faults")
