@@ -6,10 +6,13 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "siac"
-#: Private members of third-party libraries that the code uses on purpose: torch's fused optimizer kernels,
-#: and tyro's parse-error hook and its events (one-line CLI errors; siac.cli falls back to tyro's own
-#: message where they are missing).
-THIRD_PARTY_PREFIXES = ("torch._foreach_", "torch._fused_adam_", "tyro._errors")
+#: Private members of third-party libraries that the code uses on purpose: torch's fused optimizer kernels;
+#: tyro's parse-error hook and its events (one-line CLI errors; siac.cli falls back to tyro's own
+#: message where they are missing); and Stable-Baselines3's record of where its environments stand
+#: (``model._last_obs`` and kin), which siac.anchors.sb3 keeps up to date where the budget cuts a collection
+#: phase short, as SB3 would have after storing the step.
+THIRD_PARTY_PREFIXES = ("torch._foreach_", "torch._fused_adam_", "tyro._errors", "model._last_obs",
+                        "model._last_episode_starts", "model._last_original_obs")
 #: A named tuple's public API, underscored so as not to clash with field names.
 NAMED_TUPLE_API = {"_fields", "_replace", "_asdict", "_make"}
 
