@@ -9,13 +9,14 @@ by about 25 MiB per 100,000 samplings (docs/reliability.md, "Soak"). Two setting
 * :func:`release_free_heap` hands the whole free pages inside the heap back to the system
   (``malloc_trim(0)``); the training session calls it once per round, and it runs at most once every
   :data:`RELEASE_INTERVAL_S` seconds, because a trim of a large heap takes milliseconds and a round of SAC's
-  zoo presets is a single sampling. Alone, it held the heap's growth to about 3 MiB per 100,000 samplings.
+  zoo presets is a single sampling. Alone (released after every round), it held the heap's growth to
+  about 3 MiB per 100,000 samplings in heap readings.
 * :func:`tune_for_long_runs` fixes glibc's mmap threshold at 128 KiB, its initial value. glibc raises
   the threshold every time a large block is freed (up to 32 MiB), which moves the update's large temporaries
-  into the fragmenting heap; fixed, they stay in their own mappings, and with the release the heap grew by
-  about 0.1 MiB per 100,000. But then every tensor of 128 KiB or more is mapped, zeroed and unmapped by the
-  kernel each time it is made: SB3's SAC with the zoo's 400-300 networks and batches of 256 spent about half
-  again as much CPU time per update (docs/performance.md).
+  into the fragmenting heap; fixed, they stay in their own mappings, and with the release a 1,000,000-sampling
+  soak stayed flat (+0.2 MiB per 100,000). But then every tensor of 128 KiB or more is mapped, zeroed and
+  unmapped by the kernel each time it is made: SB3's SAC with the zoo's 400-300 networks and batches of 256
+  took 1.58 times the CPU time per sampling, SIAC 1.17 times (docs/performance.md).
 
 The environment variable ``SIAC_MALLOC_TUNING`` chooses: ``trim`` (the default) the release alone, ``flat``
 (or ``1``) both, ``0`` neither. Nothing is done outside glibc.
