@@ -41,7 +41,9 @@
 # seed the comparison allows it; `- {algo: sb3-crossq, preset: zoo, name: sb3-crossq-zoo}` grows the grid
 # by it where that can be afforded. Each SIAC seed trains alone with its update compiled (the grid file
 # says why; the compiled update is about 1.4x as fast for one seed, docs/performance.md), so a piece of the
-# grid takes one to two hours of one core.
+# grid takes one to two hours of one core. Every figure above was taken with glibc's mmap threshold fixed
+# at 128 KiB, the default then; the default now only releases free pages, which takes SB3 SAC (zoo) 1/1.58
+# and SIAC 1/1.17 of the CPU time (docs/performance.md), so they are high, CrossQ's 6 core-h included.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . "${VENV:-.venv}/bin/activate"
