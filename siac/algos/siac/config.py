@@ -1,4 +1,5 @@
-"""SIAC's hyperparameters (Table III) and the presets of the self-comparison levels (Table II).
+"""SIAC's hyperparameters (Table III) and the presets of the self-comparison levels (Table II); the fields
+SIAC shares with IAC, on the same integrated network, in :class:`IntegratedConfig`.
 
 Every field's docstring becomes its ``--help`` text on the command line.
 """
@@ -6,6 +7,7 @@ Every field's docstring becomes its ``--help`` text on the command line.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -18,15 +20,16 @@ from .networks import Combine, InternalKind, Layout
 
 
 @dataclass
-class SIACConfig:
-    """Hyperparameters of SIAC. Defaults are the paper's Table III and the level-5 components."""
+class IntegratedConfig:
+    """The fields SIAC and IAC share: the integrated network, its replay, rounds and growth, and lambda.
+    Defaults are the paper's Table III and the level-5 components."""
 
     gamma: float = 0.99
     """Discount factor gamma (Table III)."""
     tau: float = 0.5
-    """Rate tau of the critic-loss average L-bar in Eq. (7) (Table III)."""
+    """Rate tau of the critic-loss average L-bar behind lambda = exp(-L-bar^2) (Eq. (7); Table III)."""
     lr: float = 1e-4
-    """Global learning rate zeta (Table III); non-shared blocks and the temperature use it."""
+    """Global learning rate zeta (Table III); non-shared blocks (and SIAC's temperature) use it."""
     shared_lr_scale: float = 0.5
     """Learning rate of the shared blocks as a fraction of zeta (Section IV-A: one half)."""
     buffer_size: int = 2**20
@@ -42,17 +45,9 @@ class SIACConfig:
     internal_layers: int = 2
     """Number of layers L of the internal network (Fig. 3)."""
     polyak: float = 5e-4
-    """Target-network rate eta in phi' <- eta*phi + (1-eta)*phi' (Table III)."""
-    kappa: float = 5e-3
-    """Rate kappa of the exploration-reward average R (Algorithm 1, line 18; Table III)."""
+    """Target-network rate eta in phi' <- eta*phi + (1-eta)*phi' after every update (Table III)."""
     warmup_steps: int = 1024
     """Uniform-random exploration steps before training (Appendix A)."""
-    target_entropy: Literal["log-dim", "neg-dim"] | float = "log-dim"
-    """Entropy target of the automatic temperature: 'log-dim' is +log(dim a) (the paper's SAC setting and
-    the authors' code), 'neg-dim' is SAC's usual -dim(a), or a number."""
-    initial_alpha: Literal["neg-e-log-dim"] | float = 1.0
-    """Initial entropy temperature alpha: a number, or 'neg-e-log-dim' for exp(-e * ln dim a) = (dim a)^-e,
-    the authors' code's value (0.152 for a 2-D action, 0.023 for 4-D)."""
     internal: InternalKind = "densenet"
     """Internal network: 'densenet' (L2 and up) or 'mlp' (level L1)."""
     activation: Activation = "hardswish"
@@ -65,6 +60,72 @@ class SIACConfig:
     """Initialisation: 'orthogonal' output layers (authors' code), 'normal' (literal N(0,1)), 'default'."""
     batch_growth: bool = True
     """Grow batch size and iterations with the buffer fill, rho = 1 + B/M (Section VI-B; level L5)."""
+    reset_each_round: bool = False
+    """Reset the environment at the start of every round (literal Algorithm 1 line 8) instead of
+    continuing the running episode across rounds."""
+    reliability_override: float | None = None
+    """Fix lambda to this value instead of exp(-L-bar^2) (for controls such as lambda = 0; the paper adapts
+    it). L-bar is still tracked and logged."""
+    reward_scale: float = 1.0
+    """Multiply rewards by this before storing them (the paper uses 1). The smooth-L1 critic loss, and so
+    lambda, depends on the reward scale: lower it if lambda stays near 0."""
+    compile_update: bool = False
+    """Compile the update's loss and gradient computation with torch.compile (on CUDA as a CUDA graph).
+    Same update to float32 rounding; the first rounds pay the compilation time. Seeds trained together
+    (SIAC's --seeds) also compile their stacked acting pass. See docs/performance.md."""
+
+    def check(self, specific: Callable[[], list[tuple[bool, str]]]) -> None:
+        """Raise :class:`ConfigError` for the first nonsensical value: a field not of its type, then a shared
+        field out of range, then one of the algorithm's ``specific`` checks (built only once the types are
+        known to be right), then a replay buffer or network too large for the machine's memory."""
+        check_field_types(self)
+        raise_first_failure(self._shared_checks() + specific())
+        check_fits("buffer_size", self.buffer_size, MIN_TRANSITION_BYTES)
+        # The internal network alone has at least internal_layers weight matrices of (m/2) x (m/2).
+        check_network_fits(f"width {self.width} with internal_layers {self.internal_layers}",
+                           [self.width // 2] * (self.internal_layers + 1))
+
+    def _shared_checks(self) -> list[tuple[bool, str]]:
+        return [
+            (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
+            (0.0 < self.tau < 1.0, f"tau must be in (0, 1), got {self.tau}"),
+            (self.lr > 0.0, f"lr must be positive, got {self.lr}"),
+            (0.0 <= self.shared_lr_scale, f"shared_lr_scale must be >= 0, got {self.shared_lr_scale}"),
+            (self.width > 1, f"width (m) must be > 1, got {self.width}"),
+            (self.internal_layers >= 1, f"internal_layers must be >= 1, got {self.internal_layers}"),
+            (self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}"),
+            (self.iterations >= 0, f"iterations must be >= 0, got {self.iterations}"),
+            (self.round_steps >= 1, f"round_steps must be >= 1, got {self.round_steps}"),
+            (0.0 < self.polyak <= 1.0, f"polyak (eta) must be in (0, 1], got {self.polyak}"),
+            (self.warmup_steps >= 1, f"warmup_steps must be >= 1, got {self.warmup_steps}"),
+            (self.reliability_override is None or 0.0 <= self.reliability_override <= 1.0,
+             f"reliability_override must be in [0, 1], got {self.reliability_override}"),
+            (self.reward_scale > 0.0, f"reward_scale must be positive, got {self.reward_scale}"),
+            (self.buffer_size >= 2 * self.batch_size,
+             f"buffer_size ({self.buffer_size}) must be at least the largest batch "
+             f"({2 * self.batch_size} = 2 x batch_size, reached when the buffer is full)"),
+        ]
+
+    def to_dict(self) -> dict:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict):
+        return config_from_dict(cls, values, cls.__name__.removesuffix("Config"))
+
+
+@dataclass
+class SIACConfig(IntegratedConfig):
+    """Hyperparameters of SIAC. Defaults are the paper's Table III and the level-5 components."""
+
+    kappa: float = 5e-3
+    """Rate kappa of the exploration-reward average R (Algorithm 1, line 18; Table III)."""
+    target_entropy: Literal["log-dim", "neg-dim"] | float = "log-dim"
+    """Entropy target of the automatic temperature: 'log-dim' is +log(dim a) (the paper's SAC setting and
+    the authors' code), 'neg-dim' is SAC's usual -dim(a), or a number."""
+    initial_alpha: Literal["neg-e-log-dim"] | float = 1.0
+    """Initial entropy temperature alpha: a number, or 'neg-e-log-dim' for exp(-e * ln dim a) = (dim a)^-e,
+    the authors' code's value (0.152 for a 2-D action, 0.023 for 4-D)."""
     mixed_exploration: bool = True
     """Mixed on-off policy exploration with a PPO helper (Section V; levels L3 and up)."""
     helper_buffer_size: int = 2**14
@@ -83,16 +144,10 @@ class SIACConfig:
     """Learning rate of the fit to phi*."""
     actor_q_source: Literal["online-detached", "target"] = "online-detached"
     """Critic used inside J: the online critic path with its parameters frozen, or the target network."""
-    reset_each_round: bool = False
-    """Reset the environment at the start of every round (literal Algorithm 1 line 8) instead of
-    continuing the running episode across rounds."""
     log_std_min: float = -20.0
     """Lower clamp of the policy's log standard deviation."""
     log_std_max: float = 2.0
     """Upper clamp of the policy's log standard deviation."""
-    reliability_override: float | None = None
-    """Fix lambda to this value instead of exp(-L-bar^2) (for controls such as lambda = 0; the paper adapts
-    it). L-bar is still tracked and logged."""
     critic_loss_sum: bool = False
     """Step on the sum g(y - Q1) + g(y - Q2) of the twin critics' losses (twice L, the authors' code) instead
     of their average L; L-bar and lambda are computed from the average L either way. The actor's term
@@ -105,53 +160,30 @@ class SIACConfig:
     temperature_loss_scale: Literal["one", "lambda"] = "one"
     """Weight of the temperature loss: 'one' (SAC's loss, as the paper), or 'lambda' (multiplied by the
     update's lambda, as the authors' code)."""
-    reward_scale: float = 1.0
-    """Multiply rewards by this before storing them (the paper uses 1). The smooth-L1 critic loss, and so
-    lambda, depends on the reward scale: lower it if lambda stays near 0."""
     lambda_warn_threshold: float = 0.01
     """Warn when the critic reliability lambda stays below this value ..."""
     lambda_warn_rounds: int = 20
     """... for this many consecutive rounds."""
-    compile_update: bool = False
-    """Compile the update's loss and gradient computation with torch.compile (on CUDA as a CUDA graph).
-    Same update to float32 rounding; the first rounds pay the compilation time. Seeds trained together
-    (--seeds) also compile their stacked acting pass. See docs/performance.md."""
     precision: Literal["fp32", "bf16"] = "fp32"
     """Precision of the update's matrix products: fp32, or bf16 autocast (output layers stay fp32). bf16
     is faster where the CPU or GPU has bf16 units, and changes the update slightly (docs/performance.md)."""
 
     def validate(self) -> SIACConfig:
         """Raise :class:`ConfigError` with one clear sentence for the first nonsensical value."""
-        check_field_types(self)
-        checks: list[tuple[bool, str]] = [
-            (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
-            (0.0 < self.tau < 1.0, f"tau must be in (0, 1), got {self.tau}"),
-            (self.lr > 0.0, f"lr must be positive, got {self.lr}"),
-            (0.0 <= self.shared_lr_scale, f"shared_lr_scale must be >= 0, got {self.shared_lr_scale}"),
-            (self.width > 1, f"width (m) must be > 1, got {self.width}"),
-            (self.internal_layers >= 1, f"internal_layers must be >= 1, got {self.internal_layers}"),
-            (self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}"),
-            (self.iterations >= 0, f"iterations must be >= 0, got {self.iterations}"),
-            (self.round_steps >= 1, f"round_steps must be >= 1, got {self.round_steps}"),
-            (0.0 < self.polyak <= 1.0, f"polyak (eta) must be in (0, 1], got {self.polyak}"),
+        self.check(self._checks)
+        check_fits("helper_buffer_size", self.helper_buffer_size, MIN_TRANSITION_BYTES)
+        check_network_fits("helper_hidden_sizes", self.helper_hidden_sizes)
+        return self
+
+    def _checks(self) -> list[tuple[bool, str]]:
+        return [
             (0.0 < self.kappa <= 1.0, f"kappa must be in (0, 1], got {self.kappa}"),
-            (self.warmup_steps >= 1, f"warmup_steps must be >= 1, got {self.warmup_steps}"),
             (self.initial_alpha == "neg-e-log-dim" or self.initial_alpha > 0.0,
              f"initial_alpha must be positive or 'neg-e-log-dim', got {self.initial_alpha!r}"),
-            (self.reliability_override is None or 0.0 <= self.reliability_override <= 1.0,
-             f"reliability_override must be in [0, 1], got {self.reliability_override}"),
-            (self.reward_scale > 0.0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.log_std_min < self.log_std_max, "log_std_min must be below log_std_max"),
             (self.lambda_warn_threshold >= 0.0,
              f"lambda_warn_threshold must be >= 0, got {self.lambda_warn_threshold}"),
             (self.lambda_warn_rounds >= 1, f"lambda_warn_rounds must be >= 1, got {self.lambda_warn_rounds}"),
-            (
-                self.buffer_size >= 2 * self.batch_size,
-                f"buffer_size ({self.buffer_size}) must be at least the largest batch "
-                f"({2 * self.batch_size} = 2 x batch_size, reached when the buffer is full)",
-            ),
-        ]
-        checks += [
             (self.helper_buffer_size >= self.round_steps,
              f"helper_buffer_size ({self.helper_buffer_size}) must hold one round ({self.round_steps} steps)"),
             (len(self.helper_hidden_sizes) >= 1 and all(h >= 1 for h in self.helper_hidden_sizes),
@@ -160,11 +192,6 @@ class SIACConfig:
             (self.helper_epochs >= 1 and self.helper_fit_steps >= 1 and self.helper_fit_batch_size >= 1,
              "helper_epochs, helper_fit_steps and helper_fit_batch_size must be >= 1"),
         ]
-        raise_first_failure(checks)
-        check_memory(self.buffer_size, self.width, self.internal_layers)
-        check_fits("helper_buffer_size", self.helper_buffer_size, MIN_TRANSITION_BYTES)
-        check_network_fits("helper_hidden_sizes", self.helper_hidden_sizes)
-        return self
 
     def resolved_target_entropy(self, act_dim: int) -> float:
         if self.target_entropy == "log-dim":
@@ -177,22 +204,6 @@ class SIACConfig:
         if self.initial_alpha == "neg-e-log-dim":
             return math.exp(-math.e * math.log(act_dim))
         return float(self.initial_alpha)
-
-    def to_dict(self) -> dict:
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> SIACConfig:
-        return config_from_dict(cls, values, "SIAC")
-
-
-def check_memory(buffer_size: int, width: int, internal_layers: int) -> None:
-    """Refuse a replay buffer or an integrated network (its internal network alone has at least
-    ``internal_layers`` weight matrices of (m/2) x (m/2)) that cannot fit in this machine's memory (SIAC and
-    IAC share the network)."""
-    check_fits("buffer_size", buffer_size, MIN_TRANSITION_BYTES)
-    check_network_fits(f"width {width} with internal_layers {internal_layers}",
-                       [width // 2] * (internal_layers + 1))
 
 
 #: Table II's L5: DenseNet, hard-swish, batch and iteration growth, mixed exploration.
