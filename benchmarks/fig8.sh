@@ -2,7 +2,7 @@
 # The paper's Fig. 8 on LunarLanderContinuous: train (or resume) benchmarks/grids/fig8-lunarlander.yaml into
 # DIR (default runs/fig8) with two local workers of one torch thread each, then SB3 PPO's companion grid
 # (fig8-lunarlander-ppo-1m.yaml, the zoo's 1,000,000 samplings) into DIR-ppo-1m, then write both reports
-# under REPORT (default docs/reports/fig8-lunarlander).
+# under REPORT (default docs/reports/fig8-lunarlander), with SIAC's arms set against every other arm.
 #
 #   bash benchmarks/fig8.sh [DIR] [REPORT]
 #   bash benchmarks/fig8.sh keep [DIR]       (copy the finished runs' records to KEEP, e.g. to commit them)
@@ -79,7 +79,9 @@ report=${2:-docs/reports/fig8-lunarlander}
 restore "$keep" "$dir"
 siac bench --grid "$grid" --out "$dir" --workers "${WORKERS:-2}" ${ARMS:+--arms "$ARMS"}
 siac bench export "$dir" "$keep"
-siac report "$dir" --out "$report"
+against=()  # SIAC's arms against every other arm, where the grid has runs of them
+for arm in siac-l5 siac-l5-sac-like; do [ -d "$dir/runs/$arm" ] && against+=(--against "$arm"); done
+siac report "$dir" --out "$report" "${against[@]}"
 if [ -n "$ppo_grid" ] && [ -z "${ARMS:-}" ]; then
   restore "$keep-ppo-1m" "$dir-ppo-1m"
   siac bench --grid "$ppo_grid" --out "$dir-ppo-1m" --workers "${WORKERS:-2}"

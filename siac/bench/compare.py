@@ -24,6 +24,7 @@ from siac.bench.metrics import (
     difference_ci,
     minimum_detectable_difference,
     permutation_p_value,
+    pooled_std,
 )
 from siac.bench.summarize import arm_statistics, load_run
 from siac.core.plotting import plot_paired_runs, plot_runs
@@ -107,12 +108,6 @@ def comparison_report(arms: dict[str, list[dict]]) -> str:
     return "\n".join(lines)
 
 
-def _pooled_std(a: list[float], b: list[float]) -> float:
-    """The per-seed std of two arms of at least two seeds each, pooled with equal weights (as the t-test of
-    :func:`minimum_detectable_difference` assumes)."""
-    return float(np.sqrt((np.var(a, ddof=1) + np.var(b, ddof=1)) / 2))
-
-
 def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict], curves: dict[str, list[float]]) -> list[str]:
     """The first arm against the second: in sample complexity where some seed reached the target (where none
     did, every value is its budget and the difference says nothing), and always in the mean over evaluations."""
@@ -142,7 +137,7 @@ def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict], curves: 
                      f"against {b['seeds']} seeds is {smallest_p:.2f} two-sided, {smallest_p / 2:.2f} one-sided).")
     if n < 2:
         return lines
-    pooled = _pooled_std(a["values"], b["values"])
+    pooled = pooled_std(a["values"], b["values"])
     censored = a["seeds"] - a["reached"] + b["seeds"] - b["reached"]
     if any_reached and censored:
         lines.append(f"No detectable difference in sample complexity is given: {censored} seed(s) count at their "
@@ -152,7 +147,7 @@ def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict], curves: 
         lines.append(f"With {n} seeds per arm and the pooled per-seed std of {pooled:,.0f}, a two-sided t-test at 5 % "
                      f"detects a true difference of {mdd:,.0f} samplings ({100 * mdd / b['mean']:.0f} % of "
                      f"{name_b}'s mean) with 80 % power; smaller differences are not resolved.")
-    pooled_curves = _pooled_std(ca, cb)
+    pooled_curves = pooled_std(ca, cb)
     if pooled_curves > 0:
         lines.append(f"In the mean over evaluations (pooled per-seed std {pooled_curves:.1f}), a two-sided t-test at "
                      f"5 % detects a true difference of {minimum_detectable_difference(pooled_curves, n):.1f} with "

@@ -100,6 +100,14 @@ def student_t_quantile(p: float, df: int) -> float:
     return 0.5 * (low + high)
 
 
+def pooled_std(a: Sequence[float], b: Sequence[float]) -> float:
+    """The per-seed standard deviation of two arms of at least two seeds each, their variances (ddof 1)
+    pooled with equal weights, as the t-test of :func:`minimum_detectable_difference` assumes."""
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError("need at least two seeds per arm")
+    return float(np.sqrt((np.var(a, ddof=1) + np.var(b, ddof=1)) / 2))
+
+
 def minimum_detectable_difference(std: float, n_per_arm: int, *, alpha: float = 0.05, power: float = 0.8) -> float:
     """The smallest true difference of means that a two-sided two-sample t-test at level ``alpha`` detects
     with probability ``power``, for two arms of ``n_per_arm`` seeds whose per-seed values have standard

@@ -31,7 +31,13 @@ from siac.bench.aggregate import (
     probability_of_improvement_ci,
     stratified_bootstrap_ci,
 )
-from siac.bench.metrics import first_crossing, sustained_crossing
+from siac.bench.metrics import (
+    first_crossing,
+    minimum_detectable_difference,
+    permutation_p_value,
+    pooled_std,
+    sustained_crossing,
+)
 from siac.bench.report_figures import (
     Band,
     Bar,
@@ -240,11 +246,25 @@ def _seeds(seeds: Iterable[int]) -> str:
     return ", ".join(map(str, values))
 
 
+def _reduction(value: float, mine_censored: bool, theirs_censored: bool) -> str:
+    """A fraction of fewer samplings as words, with the bound that censored runs put on it: their arm's mean
+    is a lower bound, which bounds the reduction from below where only the other arm's runs are censored and
+    from above where only the first arm's are."""
+    amount = f"{100 * abs(value):.1f} % {'fewer' if value >= 0 else 'more'}"
+    if mine_censored and theirs_censored:
+        return f"{amount} (not bounded: both have censored runs)"
+    if theirs_censored:  # the true reduction is at least this
+        return f"at least {amount}" if value >= 0 else f"at most {amount}"
+    if mine_censored:  # the true reduction is at most this
+        return f"at most {amount}" if value >= 0 else f"at least {amount}"
+    return amount
+
+
 # -- the report ---------------------------------------------------------------------------------------
 class Report:
     """The report of one directory's runs; :meth:`write` produces report.md and its figures."""
 
-    def __init__(self, directory: Path, *, consecutive: int = 3):
+    def __init__(self, directory: Path, *, consecutive: int = 3, against: Iterable[str] = ()):
         if isinstance(consecutive, bool) or not isinstance(consecutive, int) or consecutive < 1:
             raise UserError(f"--consecutive must be a positive integer, got {consecutive!r}")
         self.directory = Path(directory)
@@ -257,6 +277,10 @@ class Report:
         self.groups: dict[tuple[str, str], list[Run]] = {}
         for run in self.finished:
             self.groups.setdefault((run.env, run.arm), []).append(run)
+        self.against = list(dict.fromkeys([against] if isinstance(against, str) else against))
+        for arm in self.against:
+            if arm not in self.arms:
+                raise UserError(f"--against: no arm {arm!r} in {self.directory}; its arms: {', '.join(self.arms)}")
         for task in self.tasks:
             targets = {r.target for r in self.runs if r.env == task}
             if len(targets) > 1:
@@ -420,6 +444,63 @@ class Report:
         return lines + _table(["task", "level", "reached", "mean", "change"], rows) + [
             "![levels](levels.png)", ""]
 
+    def comparisons(self, ref: str) -> list[str]:
+        """Arm ``ref`` (one of ``against``) against each other arm of each task, in sample complexity (the
+        paper's "fewer samples") and in the curve mean, each with an exact permutation p and the difference
+        the comparison could detect."""
+        k = self.consecutive
+        lines = [f"## {ref} against each arm", "",
+                 f"The samplings {ref} needs relative to each arm's, 1 − mean({ref}) / mean(arm), from the sample "
+                 "complexities above (censored runs counted at their budget). Where one arm has censored runs its "
+                 "mean is a lower bound, so the reduction is a bound too (\"at least\" where only the other arm's "
+                 "runs are censored, \"at most\" where only "
+                 f"{ref}'s are); where both have censored runs it is not bounded. p: the exact one-sided "
+                 "permutation p-value over every relabelling of the two arms' seeds (the difference of means at "
+                 f"least as favourable to {ref} as the observed one). Detectable: the true difference a two-sided "
+                 "t-test at 5 % detects with 80 % power, at the pooled per-seed standard deviation and the smaller "
+                 "arm's number of seeds; it is not given for sample complexities with censored runs (their spread "
+                 "is not the task's) or for arms of one seed.", ""]
+        complexity_rows, curve_rows = [], []
+        for task in self.tasks:
+            groups = self._task_groups(task)
+            if ref not in groups:
+                continue
+            for arm in groups:
+                if arm == ref:
+                    continue
+                seeds = f"{len(groups[ref])} / {len(groups[arm])}"
+                n = min(len(groups[ref]), len(groups[arm]))
+                for measure, consecutive in (("first crossing", None), (f"held for {k}", k)):
+                    if self.target(task) is None:
+                        break
+                    mine = [run_complexity(r, consecutive) for r in groups[ref]]
+                    theirs = [run_complexity(r, consecutive) for r in groups[arm]]
+                    a, b = [float(c.value) for c in mine], [float(c.value) for c in theirs]
+                    censored = (any(c.censored for c in mine), any(c.censored for c in theirs))
+                    mdd = "—"
+                    if not any(censored) and n >= 2 and (pooled := pooled_std(a, b)) > 0:
+                        value = minimum_detectable_difference(pooled, n)
+                        mdd = f"{_n(value)} ({100 * value / np.mean(b):.0f} % of {arm}'s mean)"
+                    complexity_rows.append([task, arm, measure, seeds, _n(np.mean(a)), _n(np.mean(b)),
+                                            _reduction(1 - np.mean(a) / np.mean(b), *censored),
+                                            _p(permutation_p_value(a, b, "less")), mdd])
+                a, b = [curve_mean(r) for r in groups[ref]], [curve_mean(r) for r in groups[arm]]
+                mdd = "—"
+                if n >= 2 and (pooled := pooled_std(a, b)) > 0:
+                    mdd = _r(minimum_detectable_difference(pooled, n))
+                curve_rows.append([task, arm, seeds, _r(np.mean(a)), _r(np.mean(b)), f"{np.mean(a) - np.mean(b):+.1f}",
+                                   _p(permutation_p_value(a, b, "greater")), mdd])
+        if not curve_rows:
+            return lines + [f"{ref} has no finished runs on a task another arm has runs of.", ""]
+        if complexity_rows:
+            lines += ["### Sample complexity", ""]
+            lines += _table(["task", "arm", "measure", f"seeds ({ref} / arm)", f"{ref} mean", "arm mean",
+                             f"{ref} needs", f"p ({ref} fewer)", "detectable"], complexity_rows)
+        lines += ["### Curve mean", "", "The mean over each run's evaluations (uncensored), mean over seeds.", ""]
+        lines += _table(["task", "arm", f"seeds ({ref} / arm)", ref, "arm", "difference", f"p ({ref} above)",
+                         "detectable"], curve_rows)
+        return lines
+
     def parameters(self) -> list[str]:
         """Table V: each arm's trainable parameters per task. SIAC's are counted on its integrated network built
         from config.yaml (what `siac params` counts); the others are the count the run recorded in
@@ -552,7 +633,10 @@ class Report:
         """Write report.md and its PNGs into ``out`` (default DIR/report); the path of report.md."""
         out = Path(out) if out is not None else self.directory / "report"
         out.mkdir(parents=True, exist_ok=True)
-        lines = self.header() + self.curves(out) + self.complexity(out) + self.levels(out) + self.parameters()
+        lines = self.header() + self.curves(out) + self.complexity(out) + self.levels(out)
+        for arm in self.against:
+            lines += self.comparisons(arm)
+        lines += self.parameters()
         lines += self.aggregates(out)
         path = out / REPORT_NAME
         path.write_text("\n".join(lines).rstrip() + "\n")
@@ -589,8 +673,12 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--out", type=Path, default=None, help="output directory (default: DIR/report)")
     parser.add_argument("--consecutive", type=int, default=3,
                         help="evaluations in a row that must reach the target for the robust sample complexity")
+    parser.add_argument("--against", action="append", default=[], metavar="ARM",
+                        help="add a section comparing this arm with each other arm: the samplings it needs relative "
+                             "to theirs and its curve mean, each with a permutation p and the detectable difference "
+                             "(repeat for more arms)")
     args = parser.parse_args(argv)
-    path = Report(args.directory, consecutive=args.consecutive).write(args.out)
+    path = Report(args.directory, consecutive=args.consecutive, against=args.against).write(args.out)
     print(f"report: {path}")
     return 0
 

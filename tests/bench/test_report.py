@@ -231,9 +231,61 @@ def test_levels_figure_and_a_plain_directory_of_runs(tmp_path):
     assert (tmp_path / "out" / "levels.png").stat().st_size > 10_000
 
 
+def test_one_arm_against_the_others_by_hand(tmp_path):
+    """siac-l5 (200, 300, 400, >=500, >=500; held for 3: 200, then >=500 four times) against ppo (300 each)."""
+    directory = make_grid(tmp_path / "grid")
+    text = Report(directory, against="siac-l5").write(tmp_path / "siac").read_text()
+    # First crossing: 1 - 380/300 = -26.7 %, a bound since only siac's runs are censored (their true mean is
+    # higher still). p: the 5 of the 10 pooled values (deviations from 300: -100, +100, +200, +200 and six 0s)
+    # with a sum at most the observed 1,900 (deviation <= 400): all but the 15 that hold +100 and both +200s
+    # and not -100 (C(6, 2) = 15), 237/252. Held for 3: 1 - 440/300 = -46.7 %; pooled 200, four 500s and five
+    # 300s, sums <= 2,200: all but the 5 of the four 500s and a 300, 247/252.
+    assert table(text, "### Sample complexity") == [
+        ["Pendulum-v1", "ppo", "first crossing", "5 / 5", "380", "300", "at least 26.7 % more", "0.940", "—"],
+        ["Pendulum-v1", "ppo", "held for 3", "5 / 5", "440", "300", "at least 46.7 % more", "0.980", "—"]]
+    # Curve means -638.4 and -446.0: every ppo seed is above every siac seed, so p (siac above) = 252/252.
+    # Pooled std sqrt((14666.8 + 10) / 2) = 85.664; (t_0.975,8 + t_0.8,8) * 85.664 * sqrt(2/5)
+    # = (2.306004 + 0.888890) * 54.179 = 173.1.
+    assert table(text, "### Curve mean") == [
+        ["Pendulum-v1", "ppo", "5 / 5", "-638.4", "-446.0", "-192.4", "1.000", "173.1"]]
+    # ppo against siac: 1 - 300/380 = 21.1 % fewer, at least (siac's censored mean is a lower bound); p: the
+    # 5-sets of deviation <= 0 ({} with 5 of the six 0s, {-100} with 4, {-100, +100} with 3): 6 + 15 + 20 = 41.
+    assert main(["report", str(directory), "--out", str(tmp_path / "both"), "--against", "siac-l5",
+                 "--against", "ppo"]) == 0
+    text = (tmp_path / "both" / REPORT_NAME).read_text()
+    headings = [line for line in text.splitlines() if line.endswith(" against each arm")]
+    assert headings == ["## siac-l5 against each arm", "## ppo against each arm"]
+    assert table(text, "### Sample complexity", 0)[0][6] == "at least 26.7 % more"
+    assert table(text, "### Sample complexity", 1)[0][6:8] == ["at least 21.1 % fewer", "0.163"]
+    assert table(text, "### Curve mean", 1)[0][5:7] == ["+192.4", "0.004"]  # 1/252
+
+
+def test_against_bounds_and_detectable_difference_without_censoring(tmp_path):
+    """Two arms whose every run reaches the target: the reduction is a point value with a detectable
+    difference; a censored arm on one side or both gives 'at least', 'at most' or no bound."""
+    for seed, first in enumerate([200, 300, 300]):
+        write_run(tmp_path / "g" / "runs" / "fast" / "Pendulum-v1" / f"seed{seed}", "sac", None, seed,
+                  [-900] * (first // 100 - 1) + [-300] * (5 - first // 100 + 1), [5] * 5)
+    for seed, first in enumerate([400, 500, 500]):
+        write_run(tmp_path / "g" / "runs" / "slow" / "Pendulum-v1" / f"seed{seed}", "sac", None, seed,
+                  [-900] * (first // 100 - 1) + [-300] * (5 - first // 100 + 1), [5] * 5)
+    text = Report(tmp_path / "g", against="fast").write(tmp_path / "out").read_text()
+    # fast 266.7, slow 466.7: 1 - 266.7/466.7 = 42.9 % fewer; stds both sqrt(1/30) * 100 = 57.7, pooled 57.7;
+    # (t_0.975,4 + t_0.8,4) * 57.735 * sqrt(2/3) = (2.776445 + 0.940965) * 47.140 = 175 = 38 % of 466.7.
+    # p: every fast seed below every slow one, 1/20.
+    row = table(text, "### Sample complexity")[0]
+    assert row[3:] == ["3 / 3", "267", "467", "42.9 % fewer", "0.050", "175 (38 % of slow's mean)"]
+    from siac.bench.report import _reduction
+    assert [_reduction(0.25, False, True), _reduction(0.25, True, False), _reduction(-0.25, False, True),
+            _reduction(-0.25, True, False)] == ["at least 25.0 % fewer", "at most 25.0 % fewer",
+                                                "at most 25.0 % more", "at least 25.0 % more"]
+    assert _reduction(0.25, True, True) == "25.0 % fewer (not bounded: both have censored runs)"
+
+
 @pytest.mark.parametrize(("argv", "message"), [
     (["--consecutive", "0"], "--consecutive must be a positive integer"),
     (["--consecutive", "x"], "invalid int value"),
+    (["--against", "sac"], "--against: no arm 'sac' in"),
 ])
 def test_bad_report_options_are_one_line(tmp_path, capsys, argv, message):
     make_grid(tmp_path / "grid")
