@@ -481,9 +481,12 @@ class Report:
                     if not any(censored) and n >= 2 and (pooled := pooled_std(a, b)) > 0:
                         value = minimum_detectable_difference(pooled, n)
                         mdd = f"{_n(value)} ({100 * value / np.mean(b):.0f} % of {arm}'s mean)"
-                    complexity_rows.append([task, arm, measure, seeds, _n(np.mean(a)), _n(np.mean(b)),
-                                            _reduction(1 - np.mean(a) / np.mean(b), *censored),
-                                            _p(permutation_p_value(a, b, "less")), mdd])
+                    if all(c.censored for c in mine + theirs):
+                        needs, p = "— (no run reached the target)", "—"
+                    else:
+                        needs = _reduction(1 - np.mean(a) / np.mean(b), *censored)
+                        p = _p(permutation_p_value(a, b, "less"))
+                    complexity_rows.append([task, arm, measure, seeds, _n(np.mean(a)), _n(np.mean(b)), needs, p, mdd])
                 a, b = [curve_mean(r) for r in groups[ref]], [curve_mean(r) for r in groups[arm]]
                 mdd = "—"
                 if n >= 2 and (pooled := pooled_std(a, b)) > 0:

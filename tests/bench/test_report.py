@@ -269,11 +269,17 @@ def test_against_bounds_and_detectable_difference_without_censoring(tmp_path):
     for seed, first in enumerate([400, 500, 500]):
         write_run(tmp_path / "g" / "runs" / "slow" / "Pendulum-v1" / f"seed{seed}", "sac", None, seed,
                   [-900] * (first // 100 - 1) + [-300] * (5 - first // 100 + 1), [5] * 5)
+    for arm in ("never", "never-either"):
+        write_run(tmp_path / "g" / "runs" / arm / "Pendulum-v1" / "seed0", "sac", None, 0, [-900] * 5, [5] * 5)
+    text = Report(tmp_path / "g", against="never").write(tmp_path / "never").read_text()
+    rows = {(row[1], row[2]): row[6:8] for row in table(text, "### Sample complexity")}
+    assert rows[("never-either", "first crossing")] == ["— (no run reached the target)", "—"]
+    assert rows[("fast", "first crossing")][0] == "at least 87.5 % more"  # 500 against 266.7: 1 - 500/266.7
     text = Report(tmp_path / "g", against="fast").write(tmp_path / "out").read_text()
     # fast 266.7, slow 466.7: 1 - 266.7/466.7 = 42.9 % fewer; stds both sqrt(1/30) * 100 = 57.7, pooled 57.7;
     # (t_0.975,4 + t_0.8,4) * 57.735 * sqrt(2/3) = (2.776445 + 0.940965) * 47.140 = 175 = 38 % of 466.7.
     # p: every fast seed below every slow one, 1/20.
-    row = table(text, "### Sample complexity")[0]
+    row = next(r for r in table(text, "### Sample complexity") if r[1] == "slow")
     assert row[3:] == ["3 / 3", "267", "467", "42.9 % fewer", "0.050", "175 (38 % of slow's mean)"]
     from siac.bench.report import _reduction
     assert [_reduction(0.25, False, True), _reduction(0.25, True, False), _reduction(-0.25, False, True),
