@@ -1,5 +1,6 @@
 """What the local and the Ray drivers of a grid show while they run and when they end: one progress line,
-printed when it changes or once a minute, then the failed runs and the grid's exit status."""
+printed when it changes or once a minute, then the failed runs and the grid's exit status; and the one
+condition on which both end (:func:`settled`)."""
 
 from __future__ import annotations
 
@@ -50,6 +51,11 @@ class ProgressDisplay:
         if line != self.shown or time.monotonic() - self.shown_at > REPEAT_S:
             print(line, file=self.stream, flush=True)
             self.shown, self.shown_at = line, time.monotonic()
+
+
+def settled(rows: list, arms: list[str] | None) -> bool:
+    """Whether every run a bench waits for (the rows of ``arms``; all where None) has finished or failed."""
+    return all(r.status in ("finished", "failed") for r in rows if arms is None or r.arm in arms)
 
 
 def interrupted(stream: TextIO) -> int:

@@ -27,8 +27,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from siac.bench.grid import spec_from_json
-from siac.bench.progress import ProgressDisplay, interrupted, outcome
-from siac.bench.runner import settled
+from siac.bench.progress import ProgressDisplay, interrupted, outcome, settled
 from siac.bench.store import Store
 from siac.bench.worker import log_path, train_group
 from siac.core.errors import UserError

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TextIO
 
 from siac.bench.grid import Grid, GridRun, run_path, spec_from_json, spec_to_json
-from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_line
+from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_line, settled
 from siac.bench.store import STATUSES, STORE_NAME, Store
 from siac.bench.worker import log_path, work
 from siac.core.errors import OneLineParser, UserError
@@ -116,11 +116,6 @@ def check_arms(grid: Grid, arms: list[str] | None) -> None:
     if not arms or unknown:
         raise UserError(f"--arms: {'no arm given' if not arms else 'unknown arm ' + ', '.join(unknown)}; "
                         f"the grid's arms are {', '.join(names)}")
-
-
-def settled(rows: list, arms: list[str] | None) -> bool:
-    """Whether every run a bench waits for (the rows of ``arms``; all where None) has finished or failed."""
-    return all(r.status in ("finished", "failed") for r in rows if arms is None or r.arm in arms)
 
 
 def record_grid(store: Store, grid: Grid, runs: list[GridRun], stream: TextIO) -> None:

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from siac.bench.grid import Grid
-from siac.bench.runner import adopt, export, run_grid, settled, status_text
+from siac.bench.progress import settled
+from siac.bench.runner import adopt, export, run_grid, status_text
 from siac.bench.store import Store
 from siac.core.errors import UserError
 from siac.core.rundir import RunDirectory
