@@ -48,7 +48,7 @@ from siac.bench.report_figures import (
     profile_figure,
 )
 from siac.core.errors import RunDirectoryError, UserError
-from siac.core.rundir import RunDirectory, RunRecord, RunStatus, run_directories
+from siac.core.rundir import RunDirectory, RunRecord, RunStatus, commits_of, run_directories
 from siac.core.spaces import ObservationSpec
 
 BOOTSTRAP_SEED = 0
@@ -296,7 +296,7 @@ class Report:
     # -- sections -----------------------------------------------------------------------------------
     def header(self) -> list[str]:
         runs = self.runs
-        commits = [str((r.record.summary or {}).get("commit") or "not recorded") for r in self.finished]
+        commits = [" then ".join(commits_of(r.record.summary)) or "not recorded" for r in self.finished]
         lines = [f"# Benchmark report: {self.directory.name}", "",
                  "Written by `siac report` from the run directories' own files (config.yaml, evaluations.csv, "
                  "summary.json); the results store is not read.", "", "## Protocol", ""]

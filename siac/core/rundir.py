@@ -379,6 +379,18 @@ class LoadedCheckpoint:
         return f"warning: {'; '.join(self.passed_over)}; using the previous checkpoint {self.path}"
 
 
+def commits_of(summary: dict[str, Any] | None) -> list[str]:
+    """The commits a summary.json records its run ran under, oldest first: its ``commits``, or for a summary
+    written before they were recorded its one ``commit`` (the last session's); none where it has neither."""
+    if not summary:
+        return []
+    commits = summary.get("commits")
+    if isinstance(commits, list) and all(isinstance(c, str) for c in commits):
+        return list(commits)
+    commit = summary.get("commit")
+    return [commit] if isinstance(commit, str) else []
+
+
 class RunDirectory:
     def __init__(self, path: str | Path):
         self.path = Path(path)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -36,7 +36,7 @@ from .errors import NonFiniteStateError, RunDirectoryError, writing
 from .evaluation import EvalResult
 from .interrupt import GracefulInterrupt, Interrupted
 from .progress import ProgressBar, TensorBoardLog
-from .rundir import LoadedCheckpoint, RunDirectory, sample_complexity
+from .rundir import LoadedCheckpoint, RunDirectory, commits_of, sample_complexity
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -96,9 +96,15 @@ def git_commit() -> str | None:
     return out.stdout.strip() + ("-dirty" if dirty else "")
 
 
-def summarise(agent: SessionAgent, commit: str | None = None) -> dict[str, Any]:
-    """The contents of summary.json; ``commit`` is the code the (last) session ran."""
+def summarise(agent: SessionAgent, commit: str | None = None, earlier_commits: Sequence[str] = ()) -> dict[str, Any]:
+    """The contents of summary.json. ``commit`` is the code the (last) session ran; ``commits`` every code
+    the run has run under, oldest first (``earlier_commits``, from the summary of the session it resumed,
+    then ``commit`` where it differs from the last of them)."""
     ctx = agent.ctx
+    commit = commit if commit is not None else git_commit()
+    commits = list(earlier_commits)
+    if commit is not None and commits[-1:] != [commit]:
+        commits.append(commit)
     task, evaluations = ctx.task, ctx.evaluations
     return {
         "env_id": task.name, "algo": agent.algo, "seed": ctx.seed, "target_return": task.target_return,
@@ -107,7 +113,7 @@ def summarise(agent: SessionAgent, commit: str | None = None) -> dict[str, Any]:
         "trainable_params": agent.trainable_params, "wall_time_s": round(ctx.clock.wall_time_s, 2),
         "final_mean_return": evaluations[-1]["mean_return"] if evaluations else None,
         "best_mean_return": max((e["mean_return"] for e in evaluations), default=None),
-        "commit": commit if commit is not None else git_commit(),
+        "commit": commit, "commits": commits,
     }
 
 
@@ -117,6 +123,7 @@ class TrainingSession:
         self._interrupt = GracefulInterrupt()
         self.last_eval: EvalResult | None = None
         self.commit = git_commit()  # the code that runs now, not whatever is checked out at the end
+        self.earlier_commits: list[str] = []  # what the sessions before a resumed one ran
 
     # -- opening and closing -------------------------------------------------------------------------
     def __enter__(self) -> TrainingSession:
@@ -126,6 +133,7 @@ class TrainingSession:
         if ctx.run_dir is not None:
             config = agent.run_config(self.total_steps)
             if ctx.run_dir.resumes(config) and agent.env_steps == 0:
+                self.earlier_commits = commits_of(ctx.run_dir.read_summary())
                 loaded = ctx.run_dir.read_checkpoint(algo=agent.algo)
                 agent.restore(loaded.state)
                 if loaded.notice() is not None:
@@ -306,7 +314,7 @@ class TrainingSession:
         agent, ctx = self.agent, self.agent.ctx
         if ctx.run_dir is None:
             return
-        ctx.run_dir.write_summary(summarise(agent, self.commit))
+        ctx.run_dir.write_summary(summarise(agent, self.commit, self.earlier_commits))
         if ctx.evaluations:
             from .plotting import plot_learning_curve
 

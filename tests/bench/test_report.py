@@ -300,6 +300,16 @@ def test_bad_report_options_are_one_line(tmp_path, capsys, argv, message):
     assert message in err and len(err.splitlines()) == 1
 
 
+def test_the_commits_of_a_resumed_run_are_listed_in_order(tmp_path):
+    directory = make_grid(tmp_path / "grid")
+    path = directory / "runs" / "ppo" / "Pendulum-v1" / "seed0" / "summary.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "commit": "def5678",
+                                "commits": ["abc1234", "def5678"]}))
+    text = Report(directory).write().read_text()
+    assert dict(table(text, "## Protocol"))["commits (finished runs)"] == (
+        "abc1234 (9 runs), abc1234 then def5678 (1 run)")
+
+
 def test_a_directory_without_runs_is_one_line(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "holds no run directories" in capsys.readouterr().err
