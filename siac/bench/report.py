@@ -461,20 +461,21 @@ class Report:
                  "arm's number of seeds; it is not given for sample complexities with censored runs (their spread "
                  "is not the task's) or for arms of one seed.", ""]
         complexity_rows, curve_rows = [], []
+        measures = (("first crossing", None), (f"held for {k}", k))
         for task in self.tasks:
             groups = self._task_groups(task)
             if ref not in groups:
                 continue
+            complexities = {measure: self.complexity_rows(task, consecutive) for measure, consecutive in measures}
             for arm in groups:
                 if arm == ref:
                     continue
                 seeds = f"{len(groups[ref])} / {len(groups[arm])}"
                 n = min(len(groups[ref]), len(groups[arm]))
-                for measure, consecutive in (("first crossing", None), (f"held for {k}", k)):
-                    if self.target(task) is None:
+                for measure, per_arm in complexities.items():
+                    if not per_arm:  # a task without a target
                         break
-                    mine = [run_complexity(r, consecutive) for r in groups[ref]]
-                    theirs = [run_complexity(r, consecutive) for r in groups[arm]]
+                    mine, theirs = per_arm[ref][0], per_arm[arm][0]
                     a, b = [float(c.value) for c in mine], [float(c.value) for c in theirs]
                     censored = (any(c.censored for c in mine), any(c.censored for c in theirs))
                     mdd = "—"
