@@ -96,9 +96,11 @@ def ray_cluster(tmp_path):
     port, head = free_port(), tmp_path / "head"
     head.mkdir()
     # Ray >= 2.61 turns token authentication on for local clusters by default; this throwaway cluster on the
-    # loopback address goes without it (the driver's environment says the same).
+    # loopback address goes without it (the driver's environment says the same). Ray runs its workers at
+    # nice 15, so beside any other CPU-bound process they get a few percent of a core and the test's tiny
+    # runs take minutes instead of seconds; the test's workers run at normal priority.
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0",
-           "RAY_AUTH_MODE": "disabled"}
+           "RAY_AUTH_MODE": "disabled", "RAY_worker_niceness": "0"}
     started = subprocess.run([ray, "start", "--head", "--num-cpus", "2", "--port", str(port),
                               "--include-dashboard=false", "--disable-usage-stats"], cwd=head, env=env,
                              capture_output=True, text=True, timeout=180)
