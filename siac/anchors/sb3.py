@@ -268,6 +268,8 @@ class SB3Agent(Agent):
     def learn(self, total_steps: int) -> SB3Agent:
         """Train for ``total_steps`` samplings (rounded up to a whole DummyVecEnv step); a collection phase
         the budget cuts short is not trained on."""
+        from stable_baselines3.common.logger import Logger
+
         with TrainingSession(self, total_steps, PROGRESS_FIELDS) as session:
             self._session = session
             for schedule in self.schedules.values():
@@ -276,6 +278,9 @@ class SB3Agent(Agent):
             self._next_log_at = (self.env_steps // LOG_EVERY + 1) * LOG_EVERY
             remaining = total_steps - self.env_steps
             if remaining > 0:
+                # SB3's own default logger would make an empty SB3-<time> folder in the temporary directory
+                # at every learn(); this one keeps the values we read and writes nowhere.
+                self.model.set_logger(Logger(folder=None, output_formats=[]))
                 self.model.learn(remaining, callback=_session_callback(self), reset_num_timesteps=self.env_steps == 0,
                                  log_interval=None)
         self._session = None

@@ -4,6 +4,7 @@ against SB3's, the run directory, resuming, and the presets' hyperparameters."""
 from __future__ import annotations
 
 import math
+import tempfile
 
 import numpy as np
 import pytest
@@ -188,3 +189,16 @@ def test_a_misbehaving_environment_stops_an_anchor_naming_episode_and_step(tmp_p
             agent.learn(200)
     finally:
         agent.close()
+
+
+def test_training_and_resuming_leave_nothing_in_the_temporary_directory(tmp_path, monkeypatch):
+    """SB3's default logger makes an SB3-<time> folder in the temporary directory at each learn()."""
+    need("stable_baselines3")
+    temporary = tmp_path / "tmp"
+    temporary.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temporary))
+    spec = tiny("sb3-sac", tmp_path, 1, eval_every=100, total=100)
+    train(spec)
+    train(RunSpec(**{**{k: getattr(spec, k) for k in spec.__dataclass_fields__}, "total_steps": 200}))
+    assert RunDirectory(spec.out).load().summary["total_env_steps"] == 200
+    assert list(temporary.iterdir()) == []
