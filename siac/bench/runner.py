@@ -20,9 +20,11 @@ whose runs/ is restored from DEST trains only the rest, since a worker only reop
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -33,6 +35,7 @@ from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_
 from siac.bench.store import STATUSES, STORE_NAME, Store
 from siac.bench.worker import log_path, work
 from siac.core.errors import OneLineParser, UserError
+from siac.core.interrupt import sigterm_as_keyboard_interrupt
 from siac.core.rundir import RunDirectory, RunStatus
 
 # -- the driver ---------------------------------------------------------------------------------------
@@ -86,6 +89,14 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
     stream = sys.stderr if stream is None else stream
     directory = Path(directory).resolve()
     runs = grid.validate(directory)
+    with sigterm_as_keyboard_interrupt():
+        return _run(grid, directory, runs, workers, retries, stale_after_s, heartbeat_s, poll_s, stream, backend,
+                    address, arms)
+
+
+def _run(grid: Grid, directory: Path, runs: list[GridRun], workers: int | None, retries: int,
+         stale_after_s: float, heartbeat_s: float, poll_s: float, stream: TextIO, backend: str,
+         address: str | None, arms: list[str] | None) -> int:
     if backend == "ray":
         from siac.bench import ray_backend
 
@@ -94,8 +105,8 @@ def run_grid(grid: Grid, directory: Path, *, workers: int | None = None, retries
         with Store(directory, create=True) as store:
             record_grid(store, grid, runs, stream)
         ray = ray_backend.connect(address)
-        try:
-            with Store(directory) as store:
+        try:  # ray.init makes SIGTERM exit the driver at once, without giving the claims back
+            with Store(directory) as store, sigterm_as_keyboard_interrupt():
                 return ray_backend.drive(store, directory, ray, workers=workers, max_failures=retries + 1,
                                          stale_after_s=stale_after_s, heartbeat_s=heartbeat_s, poll_s=poll_s,
                                          stream=stream, arms=arms)
@@ -160,10 +171,26 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
                 break
             time.sleep(poll_s)
     except KeyboardInterrupt:
-        for process in active.values():
-            process.join(timeout=60)  # each worker saves its checkpoint and gives its claim back
+        _stop_workers(store, active)
         return interrupted(stream)
     return outcome(store, stream)
+
+
+def _stop_workers(store: Store, active: dict[tuple[str, ...], multiprocessing.process.BaseProcess]) -> None:
+    """Ask every live worker to stop and wait for it: each saves its checkpoint and gives its claims back.
+    SIGTERM reaches the workers however the bench was stopped (Ctrl-C in a terminal reaches them too, a
+    ``kill`` of the bench alone does not), and a worker that has had Ctrl-C already is not hurried by it. The
+    claims of a worker that died before it could give them back are given back here."""
+    for process in active.values():
+        if process.exitcode is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(process.pid, signal.SIGTERM)
+    for keys, process in active.items():
+        process.join(timeout=120)
+        if process.exitcode is not None:
+            for key in keys:
+                for holder in (process.pid, os.getpid()):  # the worker's claim, or the bench's before it started
+                    store.release(key, holder)
 
 
 def plan_text(grid: Grid, directory: Path) -> str:

@@ -1,13 +1,16 @@
 """Ctrl-C handling for long loops: the first SIGINT only sets a flag, which the loop checks between two
 steps (so no update or buffer write is left half done); a second SIGINT before that check interrupts at once
 (the session then keeps the last checkpoint, the state in memory being half updated). SIGTERM (what
-``kill``, a batch scheduler or a container stop sends) is handled the same way, so the run checkpoints
-where it stands."""
+``kill``, a batch scheduler or a container stop sends) asks for the same stop, so the run checkpoints where
+it stands, but never interrupts at once, however often it comes: a process may get it both from a kill of
+its process group and from its parent passing it on, and a stop without a checkpoint is SIGKILL's job."""
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import threading
+from collections.abc import Iterator
 
 #: The signals that ask a run to stop at the next check.
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -35,7 +38,7 @@ class GracefulInterrupt:
         self._flag.clear()
 
     def _handle(self, signum, frame) -> None:
-        if self._flag.is_set():
+        if self._flag.is_set() and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self._flag.set()
 
@@ -44,3 +47,21 @@ class GracefulInterrupt:
         if self._flag.is_set():
             self._flag.clear()
             raise Interrupted
+
+
+@contextlib.contextmanager
+def sigterm_as_keyboard_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt as Ctrl-C does (in the main thread; elsewhere the
+    block changes nothing), so a process that stops its children on Ctrl-C does the same on ``kill``."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handle(signum, frame) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handle)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)

@@ -198,6 +198,44 @@ def test_killed_mid_grid_resumes_unfinished_runs_from_checkpoints(tmp_path):
         assert before and after[:len(before) - 1] == before[:-1] or after[:len(before)] == before
 
 
+def test_sigterm_to_the_bench_alone_stops_its_workers_with_checkpoints_and_gives_the_claims_back(tmp_path):
+    """``kill <bench>`` (not of its process group) as a batch scheduler sends it: the workers, which got no
+    signal themselves, checkpoint and end; no claim is left behind and the next bench resumes both runs."""
+    grid_file, directory = _grid_file(tmp_path, 1200), tmp_path / "g"
+    grid_file.write_text(grid_file.read_text().split("  - {algo: ppo")[0])
+    bench = _bench("--grid", str(grid_file), "--out", str(directory), "--workers", "2", *FAST,
+                   start_new_session=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:  # both runs mid-run, past a checkpoint
+        time.sleep(0.3)
+        if not (directory / "grid.sqlite").exists():
+            continue
+        with Store(directory) as store:
+            rows = store.rows()
+        if len(rows) == 2 and all(r.status == "running" and RunDirectory(r.run_dir).checkpoint_path.exists()
+                                  and len(RunDirectory(r.run_dir).read_evaluations()) < 8 for r in rows):
+            break
+    else:
+        pytest.fail("the two runs were never seen mid-run together")
+    workers = {r.pid for r in rows}
+    bench.send_signal(signal.SIGTERM)
+    output, _ = bench.communicate(timeout=180)
+    assert bench.returncode == 130, output
+    assert "interrupted: run `siac bench` again to continue" in output
+    for pid in workers:  # no worker outlives its bench
+        assert not Path(f"/proc/{pid}").exists() or "(Z)" in Path(f"/proc/{pid}/stat").read_text()
+    with Store(directory) as store:
+        stopped = {r.key: r for r in store.rows()}
+    assert all((r.status, r.failures, r.pid) == ("pending", 0, None) for r in stopped.values())
+    evaluations = {key: RunDirectory(r.run_dir).read_evaluations().rows() for key, r in stopped.items()}
+    assert all(0 < len(rows) < 12 for rows in evaluations.values())
+    rows = _rerun_to_completion(grid_file, directory)
+    assert all(r.status == "finished" and r.attempts == 2 for r in rows.values())
+    for key, before in evaluations.items():
+        after = RunDirectory(rows[key].run_dir).read_evaluations().rows()
+        assert len(after) == 12 and after[:len(before)] == before  # resumed where the stop saved it
+
+
 def test_two_benches_on_one_directory_train_each_run_once(tmp_path):
     grid_file, directory = _grid_file(tmp_path, 300), tmp_path / "g"
     benches = [_bench("--grid", str(grid_file), "--out", str(directory), *FAST) for _ in range(2)]

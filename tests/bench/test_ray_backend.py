@@ -152,3 +152,30 @@ def test_a_grid_on_a_ray_cluster_retries_the_run_of_a_killed_worker(tmp_path, ra
     pair_log = (directory / "logs" / "siac-pair__Pendulum-v1__seeds2,3.log").read_text()
     assert pair_log.count("training siac-pair/Pendulum-v1/seed2, siac-pair/Pendulum-v1/seed3 (pid ") == 1
     assert all(len(RunDirectory(r.run_dir).load().evaluations.env_steps) == 20 for r in pair)
+
+
+@pytest.mark.ray
+def test_sigterm_to_the_driver_cancels_its_tasks_with_checkpoints_and_gives_the_claims_back(tmp_path, ray_cluster):
+    address, _ = ray_cluster
+    driver_dir, directory = tmp_path / "driver", tmp_path / "g"
+    driver_dir.mkdir()
+    (driver_dir / "grid.yaml").write_text(GRID.split("  - {algo: siac, preset: l5-no-mixed, name: siac-pair")[0])
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "RAY_AUTH_MODE": "disabled"}
+    bench = subprocess.Popen([sys.executable, "-m", "siac.cli", "bench", "--grid", "grid.yaml", "--out", str(directory),
+                              "--backend", "ray", "--address", address, "--heartbeat", "1", "--stale-after", "20"],
+                             cwd=driver_dir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    runs = [RunDirectory(directory / "runs" / "siac-tiny" / "Pendulum-v1" / f"seed{s}") for s in (0, 1)]
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:  # both runs mid-run, past a checkpoint
+        time.sleep(0.2)
+        if all(r.checkpoint_path.exists() and 0 < len(r.read_evaluations()) < 15 for r in runs):
+            break
+    else:
+        pytest.fail("the two runs were never seen mid-run together")
+    bench.send_signal(signal.SIGTERM)
+    output, _ = bench.communicate(timeout=180)
+    assert bench.returncode == 130, output
+    with Store(directory) as store:
+        rows = store.rows()
+    assert [(r.status, r.failures, r.pid) for r in rows] == [("pending", 0, None)] * 2
+    assert all(0 < len(r.read_evaluations()) < 20 for r in runs)  # stopped mid-run, evaluations kept

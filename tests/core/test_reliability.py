@@ -279,7 +279,10 @@ def test_a_checkpoint_of_a_module_form_env_loads_once_the_user_has_imported_it(t
 
 
 # -- SIGTERM -------------------------------------------------------------------------------------------
-def test_sigterm_is_handled_like_ctrl_c(tmp_path):
+@pytest.mark.parametrize("signals", [("SIGTERM",), ("SIGTERM", "SIGTERM"), ("SIGINT", "SIGTERM")])
+def test_sigterm_is_handled_like_ctrl_c_and_never_stops_at_once(tmp_path, signals):
+    """A repeated SIGTERM, or one after Ctrl-C, still stops at the next check with a checkpoint of where the
+    run stands (only a second Ctrl-C interrupts mid-step)."""
     import os
     import signal
 
@@ -290,7 +293,8 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path):
     def update(*args):
         calls[0] += 1
         if calls[0] == 3:
-            os.kill(os.getpid(), signal.SIGTERM)
+            for name in signals:
+                os.kill(os.getpid(), getattr(signal, name))
         return original(*args)
 
     learner.update = update
