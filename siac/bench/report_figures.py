@@ -173,15 +173,19 @@ def profile_figure(taus: np.ndarray, profiles: Mapping[str, tuple[np.ndarray, np
 
 
 def improvement_figure(pairs: Sequence[tuple[str, str, float, float, float]], path: Path, *, title: str) -> Path:
-    """The probability of improvement of X over Y for each pair (x, y, point, low, high), with its interval."""
+    """The probability of improvement of X over Y for each pair (x, y, point, low, high): the point as a dot
+    with its value written beside it, so that 0 and 1 (one arm's runs all above the other's) and intervals
+    of no width stay visible, and its interval as a bar."""
     fig, (ax,) = _panels(1, width=5.6, height=max(2.4, 0.45 * len(pairs) + 1.4))
     for i, (_, _, point, low, high) in enumerate(pairs):
         ax.barh(i, high - low, left=low, height=0.6, color="C0", alpha=0.6)
-        ax.plot([point, point], [i - 0.3, i + 0.3], color="black", linewidth=1.5)
+        ax.plot([point], [i], marker="o", color="black", markersize=5)
+        ax.annotate(f"{point:.2f}", (point, i), xytext=(6 if point < 0.8 else -6, 6), textcoords="offset points",
+                    ha="left" if point < 0.8 else "right", fontsize="x-small")
     ax.set_yticks(range(len(pairs)), [f"P({x} > {y})" for x, y, *_ in pairs], fontsize="small")
     ax.invert_yaxis()
     ax.axvline(0.5, color="black", linestyle="--", linewidth=1.0)
-    ax.set_xlim(0, 1)
+    ax.set_xlim(-0.03, 1.03)
     ax.set_xlabel("probability of improvement")
     ax.grid(True, axis="x", alpha=0.3)
     ax.set_title(title, fontsize="medium")
