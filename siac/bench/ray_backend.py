@@ -145,7 +145,7 @@ def drive(store: Store, directory: Path, ray: Any, *, workers: int | None, max_f
             for ref in ready:
                 keys = in_flight.pop(ref)
                 _record(store, ray, ref, keys, pid, max_failures)
-            display.show(store, workers, stale_after_s)
+            display.show(store, workers, stale_after_s, arms)
             if not in_flight:
                 if settled(store.rows(), arms):
                     break

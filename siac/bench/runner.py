@@ -166,7 +166,7 @@ def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale
                                           daemon=False)
                 process.start()
                 active[keys] = process
-            display.show(store, workers, stale_after_s)
+            display.show(store, workers, stale_after_s, arms)
             if not active and settled(store.rows(), arms):
                 break
             time.sleep(poll_s)

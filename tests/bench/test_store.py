@@ -11,9 +11,11 @@ from siac.bench.runner import status_text
 from siac.bench.store import Store, hostname
 
 
-def _store(tmp_path, n=6, group=lambda i: f"a/E/seed{i}") -> Store:
+def _store(tmp_path, n=6, group=None, arm=lambda i: "a") -> Store:
+    group = group or (lambda i: f"{arm(i)}/E/seed{i}")
     store = Store(tmp_path, create=True)
-    store.initialise('{"grid": 1}', [(f"a/E/seed{i}", "a", "E", i, "{}", f"runs/{i}", group(i)) for i in range(n)])
+    store.initialise('{"grid": 1}', [(f"{arm(i)}/E/seed{i}", arm(i), "E", i, "{}", f"runs/{i}", group(i))
+                                     for i in range(n)])
     return store
 
 
@@ -131,4 +133,21 @@ def test_the_eta_counts_a_group_trained_together_once(tmp_path):
     # finished groups: 3602 s and 1200 s, mean 2401 s; left: the second group and seed7, 2 groups on 2 workers
     assert progress_line(store, 2, 600) == "grid: 4/8 done, 0 running, 0 failed, 4 pending; ETA 40m01s"
     assert progress_line(store, 1, 600).endswith("; ETA 1h20m")
+    store.close()
+
+
+def test_the_eta_weighs_each_arm_by_its_own_wall_times_and_a_bench_by_its_arms(tmp_path):
+    from siac.bench.progress import progress_line
+
+    arm = {0: "cheap", 1: "cheap", 2: "cheap", 3: "dear", 4: "dear", 5: "dear", 6: "new"}
+    store = _store(tmp_path, n=7, arm=lambda i: arm[i])
+    for i in range(3):
+        store.finish(f"{arm[i]}/E/seed{i}", None, {}, 100.0)  # cheap: all three done, 100 s each
+    store.finish("dear/E/seed3", None, {}, 3600.0)  # dear: one of three done, 1 h
+    # left: dear's 2 runs at its own 3600 s, new's 1 at the mean of every finished group (3900 / 4 = 975 s);
+    # one mean over all finished groups would say (2 + 1) x 975 s = 48m45s
+    assert progress_line(store, 1, 600).endswith("; ETA 2h16m")  # 7200 + 975 = 8175 s
+    assert progress_line(store, 2, 600).endswith("; ETA 1h08m")
+    assert progress_line(store, 1, 600, ["dear"]).endswith("; ETA 2h00m for its arms")
+    assert progress_line(store, 1, 600, ["cheap"]).endswith("; done for its arms")
     store.close()
