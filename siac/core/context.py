@@ -89,6 +89,7 @@ class AgentContext:
         self.run_dir = RunDirectory(run_dir) if run_dir is not None else None
         self.clock = RunClock(next_eval_at=self.eval_every)
         self.evaluations: list[dict[str, float]] = []
+        self.commits: list[str] = []  # the code of every session of the run so far, oldest first
         #: Further entries of config.yaml from whoever set the run up (:func:`siac.run.train` records the
         #: run settings the agent does not know, such as the preset and the thread count).
         self.recorded: dict[str, Any] = {}
@@ -171,6 +172,7 @@ class AgentContext:
             "eval_every": self.eval_every, "eval_episodes": self.eval_episodes,
             "checkpoint_every": self.checkpoint_every,
             "clock": dataclasses.asdict(self.clock), "evaluations": self.evaluations,
+            "commits": list(self.commits),
         }
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -181,6 +183,7 @@ class AgentContext:
                 f"has {self.obs_spec.describe()}, act_dim={self.act_dim}")
         self.clock = RunClock(**{**dataclasses.asdict(RunClock(next_eval_at=self.eval_every)), **state["clock"]})
         self.evaluations = list(state["evaluations"])
+        self.commits = list(state.get("commits", []))  # none in a checkpoint from before they were kept
 
     @staticmethod
     def constructor_arguments(state: dict[str, Any], path: str | Path, *, check_task: bool = True

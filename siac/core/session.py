@@ -26,7 +26,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -96,13 +96,13 @@ def git_commit() -> str | None:
     return out.stdout.strip() + ("-dirty" if dirty else "")
 
 
-def summarise(agent: SessionAgent, commit: str | None = None, earlier_commits: Sequence[str] = ()) -> dict[str, Any]:
+def summarise(agent: SessionAgent, commit: str | None = None) -> dict[str, Any]:
     """The contents of summary.json. ``commit`` is the code the (last) session ran; ``commits`` every code
-    the run has run under, oldest first (``earlier_commits``, from the summary of the session it resumed,
+    the run has run under, oldest first (the context's, which its checkpoints carry from session to session,
     then ``commit`` where it differs from the last of them)."""
     ctx = agent.ctx
     commit = commit if commit is not None else git_commit()
-    commits = list(earlier_commits)
+    commits = list(ctx.commits)
     if commit is not None and commits[-1:] != [commit]:
         commits.append(commit)
     task, evaluations = ctx.task, ctx.evaluations
@@ -123,7 +123,6 @@ class TrainingSession:
         self._interrupt = GracefulInterrupt()
         self.last_eval: EvalResult | None = None
         self.commit = git_commit()  # the code that runs now, not whatever is checked out at the end
-        self.earlier_commits: list[str] = []  # what the sessions before a resumed one ran
 
     # -- opening and closing -------------------------------------------------------------------------
     def __enter__(self) -> TrainingSession:
@@ -133,12 +132,16 @@ class TrainingSession:
         if ctx.run_dir is not None:
             config = agent.run_config(self.total_steps)
             if ctx.run_dir.resumes(config) and agent.env_steps == 0:
-                self.earlier_commits = commits_of(ctx.run_dir.read_summary())
+                summary_commits = commits_of(ctx.run_dir.read_summary())
                 loaded = ctx.run_dir.read_checkpoint(algo=agent.algo)
                 agent.restore(loaded.state)
+                # The checkpoint's list also has the sessions that were killed before they wrote a summary.
+                ctx.commits = ctx.commits or summary_commits
                 if loaded.notice() is not None:
                     print(f"{loaded.notice()}, at {agent.env_steps:,} samplings; the rows logged after it are "
                           f"dropped", file=sys.stderr)
+            if self.commit is not None and ctx.commits[-1:] != [self.commit]:
+                ctx.commits = [*ctx.commits, self.commit]  # so that this session's checkpoints name it too
             self._check_budget(ctx.run_dir)
             ctx.run_dir.prepare(config)
             self._evaluations_log = ctx.run_dir.evaluations()
@@ -314,7 +317,7 @@ class TrainingSession:
         agent, ctx = self.agent, self.agent.ctx
         if ctx.run_dir is None:
             return
-        ctx.run_dir.write_summary(summarise(agent, self.commit, self.earlier_commits))
+        ctx.run_dir.write_summary(summarise(agent, self.commit))
         if ctx.evaluations:
             from .plotting import plot_learning_curve
 

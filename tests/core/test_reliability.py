@@ -844,26 +844,49 @@ def test_resuming_with_a_smaller_total_steps_is_refused_and_config_yaml_kept(tmp
 
 def test_a_resumed_run_records_every_commit_it_ran_under(tmp_path, monkeypatch):
     """summary.json's commits: the code of each session, oldest first, a commit repeated by the next session
-    once; a summary from before commits were recorded counts its one commit."""
+    once, a session killed before it wrote a summary included (its checkpoints carry the list); a run whose
+    checkpoint and summary are from before commits were recorded counts the summary's one commit."""
     import json
 
     from siac.cli import main
+    from siac.core.checkpoint import save_checkpoint
 
     out = tmp_path / "run"
     args = ["train", "--env", "Pendulum-v1", "--out", str(out), "--preset", "l5-no-mixed", "--width", "16",
             "--warmup-steps", "64", "--round-steps", "50", "--iterations", "2", "--batch-size", "16",
-            "--buffer-size", "1024", "--eval-episodes", "1", "--eval-every", "100", "--no-progress"]
+            "--buffer-size", "1024", "--eval-episodes", "1", "--eval-every", "100", "--checkpoint-every", "50",
+            "--no-progress"]
     summary_path = out / "summary.json"
+
+    def session(commit: str, steps: int) -> int:
+        monkeypatch.setattr("siac.core.session.git_commit", lambda: commit)
+        return main([*args, "--total-steps", str(steps)])
+
     for commit, steps in (("aaa", 100), ("bbb", 200), ("bbb", 300)):
-        monkeypatch.setattr("siac.core.session.git_commit", lambda commit=commit: commit)
-        assert main([*args, "--total-steps", str(steps)]) == 0
+        assert session(commit, steps) == 0
     summary = json.loads(summary_path.read_text())
     assert (summary["commit"], summary["commits"], summary["total_env_steps"]) == ("bbb", ["aaa", "bbb"], 300)
+
+    def killed_before_its_summary(self):
+        raise Killed
+
+    with monkeypatch.context() as patch:
+        patch.setattr("siac.core.session.TrainingSession.finish", killed_before_its_summary)
+        with pytest.raises(Killed):
+            session("kkk", 400)
+    assert json.loads(summary_path.read_text())["commits"] == ["aaa", "bbb"]  # the summary of 300
+    assert session("ddd", 500) == 0
+    summary = json.loads(summary_path.read_text())
+    assert (summary["commits"], summary["total_env_steps"]) == (["aaa", "bbb", "kkk", "ddd"], 500)
+
+    checkpoint = RunDirectory(out).checkpoint_path  # as both were written before commits were recorded
+    document = load_checkpoint(checkpoint)
+    document.pop("commits")
+    save_checkpoint(document, checkpoint)
     summary.pop("commits")
-    summary_path.write_text(json.dumps(summary))  # as a summary written before commits were recorded
-    monkeypatch.setattr("siac.core.session.git_commit", lambda: "ccc")
-    assert main([*args, "--total-steps", "400"]) == 0
-    assert json.loads(summary_path.read_text())["commits"] == ["bbb", "ccc"]
+    summary_path.write_text(json.dumps(summary))
+    assert session("ccc", 600) == 0
+    assert json.loads(summary_path.read_text())["commits"] == ["ddd", "ccc"]
 
 
 def test_a_yaml_list_as_config_yaml_is_one_line(tmp_path, capsys):
