@@ -96,15 +96,18 @@ def git_commit() -> str | None:
     return out.stdout.strip() + ("-dirty" if dirty else "")
 
 
+def with_commit(commits: list[str], commit: str | None) -> list[str]:
+    """``commits`` then ``commit``, unless it is None or already the last."""
+    return [*commits, commit] if commit is not None and commits[-1:] != [commit] else list(commits)
+
+
 def summarise(agent: SessionAgent, commit: str | None = None) -> dict[str, Any]:
     """The contents of summary.json. ``commit`` is the code the (last) session ran; ``commits`` every code
     the run has run under, oldest first (the context's, which its checkpoints carry from session to session,
     then ``commit`` where it differs from the last of them)."""
     ctx = agent.ctx
     commit = commit if commit is not None else git_commit()
-    commits = list(ctx.commits)
-    if commit is not None and commits[-1:] != [commit]:
-        commits.append(commit)
+    commits = with_commit(ctx.commits, commit)
     task, evaluations = ctx.task, ctx.evaluations
     return {
         "env_id": task.name, "algo": agent.algo, "seed": ctx.seed, "target_return": task.target_return,
@@ -132,16 +135,15 @@ class TrainingSession:
         if ctx.run_dir is not None:
             config = agent.run_config(self.total_steps)
             if ctx.run_dir.resumes(config) and agent.env_steps == 0:
-                summary_commits = commits_of(ctx.run_dir.read_summary())
                 loaded = ctx.run_dir.read_checkpoint(algo=agent.algo)
                 agent.restore(loaded.state)
-                # The checkpoint's list also has the sessions that were killed before they wrote a summary.
-                ctx.commits = ctx.commits or summary_commits
+                # The checkpoint's list also has the sessions that were killed before they wrote a summary;
+                # a checkpoint from before the list was kept leaves the summary's.
+                ctx.commits = ctx.commits or commits_of(ctx.run_dir.read_summary())
                 if loaded.notice() is not None:
                     print(f"{loaded.notice()}, at {agent.env_steps:,} samplings; the rows logged after it are "
                           f"dropped", file=sys.stderr)
-            if self.commit is not None and ctx.commits[-1:] != [self.commit]:
-                ctx.commits = [*ctx.commits, self.commit]  # so that this session's checkpoints name it too
+            ctx.commits = with_commit(ctx.commits, self.commit)  # so that this session's checkpoints name it
             self._check_budget(ctx.run_dir)
             ctx.run_dir.prepare(config)
             self._evaluations_log = ctx.run_dir.evaluations()
