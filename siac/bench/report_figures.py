@@ -126,6 +126,9 @@ def bars_figure(panels: Mapping[str, Mapping[str, Bar]], colors: Mapping[str, st
                 ax.annotate(f"{bar.reached}/{bar.runs}", (i, bar.mean + bar.std), textcoords="offset points",
                             xytext=(0, 4), ha="center", fontsize="small",
                             bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "linewidth": 0})
+        top = max(bar.mean + bar.std for bar in bars.values())
+        if top > 0:  # room above the tallest error bar for its reached/runs label, inside the panel
+            ax.set_ylim(0, top * 1.12)
         ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize="small")
         ax.set_title(task, fontsize="medium")
         ax.set_ylabel(ylabel)
