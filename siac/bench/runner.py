@@ -228,9 +228,17 @@ def plan_text(grid: Grid, directory: Path) -> str:
 
 # -- status and adopt ---------------------------------------------------------------------------------
 def status_text(directory: Path, stale_after_s: float = 600.0) -> str:
+    """The grid's state. Its ETA assumes as many workers as hold live claims now (groups running, not
+    stale), or one where none does: the store does not know how many benches will train the rest."""
     with Store(directory) as store:
         rows = store.rows()
-        lines = [f"grid {directory}: {progress_line(store, 1, stale_after_s).removeprefix('grid: ')}", ""]
+        live = len({r.group for r in rows if r.status in ("claimed", "running") and not r.stale(stale_after_s)})
+        workers = max(1, live)
+        line = progress_line(store, workers, stale_after_s).removeprefix("grid: ")
+        if "ETA" in line:
+            plural = "s" if workers > 1 else ""
+            line += f" at {workers} worker{plural} ({'as many as train now' if live else 'none trains now'})"
+        lines = [f"grid {directory}: {line}", ""]
     header = f"{'arm':<20} {'env':<28} {'finished':>8} {'running':>8} {'pending':>8} {'failed':>7} {'stale':>6}"
     lines.append(header)
     groups: dict[tuple[str, str], list] = {}

@@ -151,3 +151,17 @@ def test_the_eta_weighs_each_arm_by_its_own_wall_times_and_a_bench_by_its_arms(t
     assert progress_line(store, 1, 600, ["dear"]).endswith("; ETA 2h00m for its arms")
     assert progress_line(store, 1, 600, ["cheap"]).endswith("; done for its arms")
     store.close()
+
+
+def test_status_gives_the_eta_at_as_many_workers_as_hold_live_claims(tmp_path):
+    store = _store(tmp_path, n=6)
+    store.finish("a/E/seed0", None, {}, 3600.0)
+    assert "; ETA 5h00m at 1 worker (none trains now)" in status_text(tmp_path)
+    with store.transaction() as db:  # two live claims and one stale: two workers train now
+        db.execute("UPDATE runs SET status='running', pid=?, host=?, heartbeat=? WHERE seed IN (1, 2)",
+                   (subprocess.os.getpid(), hostname(), time.time()))
+        db.execute("UPDATE runs SET status='running', pid=1, host='elsewhere', heartbeat=? WHERE seed=3",
+                   (time.time() - 10_000,))
+    # five runs left at the one finished run's hour, on two workers
+    assert "; ETA 2h30m at 2 workers (as many as train now)" in status_text(tmp_path, stale_after_s=600)
+    store.close()
