@@ -96,6 +96,11 @@ def git_commit() -> str | None:
     return out.stdout.strip() + ("-dirty" if dirty else "")
 
 
+#: summary.json's ``commits`` entry for sessions whose code no record names (a checkpoint written before
+#: checkpoints carried the list, of a run that had written no summary yet).
+UNRECORDED_COMMIT = "unrecorded"
+
+
 def with_commit(commits: list[str], commit: str | None) -> list[str]:
     """``commits`` then ``commit``, unless it is None or already the last."""
     return [*commits, commit] if commit is not None and commits[-1:] != [commit] else list(commits)
@@ -138,8 +143,9 @@ class TrainingSession:
                 loaded = ctx.run_dir.read_checkpoint(algo=agent.algo)
                 agent.restore(loaded.state)
                 # The checkpoint's list also has the sessions that were killed before they wrote a summary;
-                # a checkpoint from before the list was kept leaves the summary's.
-                ctx.commits = ctx.commits or commits_of(ctx.run_dir.read_summary())
+                # a checkpoint from before the list was kept leaves the summary's, and where there is none
+                # either, the code that trained up to the checkpoint is said to be unrecorded, not left out.
+                ctx.commits = ctx.commits or commits_of(ctx.run_dir.read_summary()) or [UNRECORDED_COMMIT]
                 if loaded.notice() is not None:
                     print(f"{loaded.notice()}, at {agent.env_steps:,} samplings; the rows logged after it are "
                           f"dropped", file=sys.stderr)

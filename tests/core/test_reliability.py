@@ -845,7 +845,8 @@ def test_resuming_with_a_smaller_total_steps_is_refused_and_config_yaml_kept(tmp
 def test_a_resumed_run_records_every_commit_it_ran_under(tmp_path, monkeypatch):
     """summary.json's commits: the code of each session, oldest first, a commit repeated by the next session
     once, a session killed before it wrote a summary included (its checkpoints carry the list); a run whose
-    checkpoint and summary are from before commits were recorded counts the summary's one commit."""
+    checkpoint and summary are from before commits were recorded counts the summary's one commit, and one
+    whose checkpoint is from before and has no summary yet counts an unrecorded commit first."""
     import json
 
     from siac.cli import main
@@ -887,6 +888,13 @@ def test_a_resumed_run_records_every_commit_it_ran_under(tmp_path, monkeypatch):
     summary_path.write_text(json.dumps(summary))
     assert session("ccc", 600) == 0
     assert json.loads(summary_path.read_text())["commits"] == ["ddd", "ccc"]
+
+    document = load_checkpoint(checkpoint)  # and a run killed before its first summary: no record at all
+    document.pop("commits")
+    save_checkpoint(document, checkpoint)
+    summary_path.unlink()
+    assert session("eee", 700) == 0
+    assert json.loads(summary_path.read_text())["commits"] == ["unrecorded", "eee"]
 
 
 def test_a_yaml_list_as_config_yaml_is_one_line(tmp_path, capsys):
