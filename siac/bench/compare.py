@@ -31,6 +31,12 @@ from siac.core.plotting import plot_paired_runs, plot_runs
 from siac.core.rundir import Evaluations
 
 
+def format_p(p: float) -> str:
+    """A p-value with two decimals, or two significant digits below 0.01, where two decimals would print an
+    exact permutation p such as 1/252 as 0.00."""
+    return f"{p:.2f}" if p >= 0.01 else f"{p:.2g}"
+
+
 def helper_usage(rows: list[dict[str, float | None]]) -> dict[str, float | int | None]:
     """How much one run's helper explored, from its progress rows (one per round, as
     :meth:`~siac.core.rundir.RunDirectory.read_progress` gives them).
@@ -119,22 +125,23 @@ def _difference_lines(name_a: str, name_b: str, stats: dict[str, dict], curves: 
         low, high = difference_ci(a["values"], b["values"])
         lines.append(f"{name_a} − {name_b}: {diff:+,.0f} samplings ({100 * diff / b['mean']:+.0f} % of {name_b}'s "
                      f"mean); 95% bootstrap CI {low:+,.0f} to {high:+,.0f}; exact two-sided permutation p = "
-                     f"{permutation_p_value(a['values'], b['values']):.2f}, one-sided ({name_a} needs fewer) "
-                     f"{permutation_p_value(a['values'], b['values'], 'less'):.2f}.")
+                     f"{format_p(permutation_p_value(a['values'], b['values']))}, one-sided ({name_a} needs fewer) "
+                     f"{format_p(permutation_p_value(a['values'], b['values'], 'less'))}.")
     else:
         lines.append("No seed of either arm reached the target, so sample complexity cannot tell the arms apart "
                      "(every seed counts at its budget); the evaluated returns can.")
     ca, cb = curves[name_a], curves[name_b]
     low, high = difference_ci(ca, cb)
     lines.append(f"{name_a} − {name_b}, mean over evaluations: {np.mean(ca) - np.mean(cb):+.1f}; 95% bootstrap CI "
-                 f"{low:+.1f} to {high:+.1f}; exact two-sided permutation p = {permutation_p_value(ca, cb):.2f}, "
-                 f"one-sided ({name_a} above) {permutation_p_value(ca, cb, 'greater'):.2f}.")
+                 f"{low:+.1f} to {high:+.1f}; exact two-sided permutation p = {format_p(permutation_p_value(ca, cb))}, "
+                 f"one-sided ({name_a} above) {format_p(permutation_p_value(ca, cb, 'greater'))}.")
     n = min(a["seeds"], b["seeds"])
     if n < FEW_SEEDS:
         smallest_p = min(1.0, 2 / math.comb(a["seeds"] + b["seeds"], a["seeds"]))
         lines.append(f"With fewer than {FEW_SEEDS} seeds per arm the bootstrap intervals in this report are too "
                      f"narrow; the permutation p-values are exact (the smallest they can be with {a['seeds']} "
-                     f"against {b['seeds']} seeds is {smallest_p:.2f} two-sided, {smallest_p / 2:.2f} one-sided).")
+                     f"against {b['seeds']} seeds is {format_p(smallest_p)} two-sided, "
+                     f"{format_p(smallest_p / 2)} one-sided).")
     if n < 2:
         return lines
     pooled = pooled_std(a["values"], b["values"])

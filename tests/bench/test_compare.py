@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from siac.bench.compare import curve_mean, helper_usage, main
+from siac.bench.compare import curve_mean, format_p, helper_usage, main
 from siac.bench.metrics import (
     difference_ci,
     minimum_detectable_difference,
@@ -218,3 +218,16 @@ def test_summaries_comparisons_and_figures_read_each_file_once_through_the_run_d
     assert sorted(map(str, reads)) == ["a0/evaluations.csv", "a0/progress.csv", "a1/evaluations.csv",
                                        "a1/progress.csv"]
     assert "| 0 | 4,000 | 1,000 | -300.0 | -250.0 | 0.02 | finished |" in capsys.readouterr().out
+
+
+def test_compare_prints_small_exact_p_values_with_significant_digits(tmp_path, capsys):
+    # five against five curves that do not overlap: one-sided p = 1/252, two-sided 2/252
+    for seed in range(5):
+        write_run(tmp_path / f"a{seed}", seed, None, returns=(-900, -300 + 10 * seed))
+        write_run(tmp_path / f"b{seed}", seed, None, returns=(-900, -700 - 10 * seed))
+    assert main(["--arm", "A", *(str(tmp_path / f"a{s}") for s in range(5)),
+                 "--arm", "B", *(str(tmp_path / f"b{s}") for s in range(5))]) == 0
+    out = capsys.readouterr().out
+    assert "permutation p = 0.0079, one-sided (A above) 0.004." in out
+    assert "5 against 5 seeds is 0.0079 two-sided, 0.004 one-sided" in out
+    assert format_p(0.4) == "0.40" and format_p(0.01) == "0.01"
