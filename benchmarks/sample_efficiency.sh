@@ -8,6 +8,11 @@
 #   bash benchmarks/sample_efficiency.sh ARM [ARM...]     (about 1.5 h per arm on one core)
 #   bash benchmarks/sample_efficiency.sh list
 #
+# SEEDS=100 and SEEDS=101 train the seeds of an arm in two processes instead (each part logs to
+# <arm>-<seeds>.log and must be resumed as the same part), and COMPILE=1 compiles the update
+# (--compile-update, float32: the eager update to rounding). One compiled seed per process and core trains
+# faster than two eager seeds batched in one: about 50 samplings/s against 2 x 18 on the 2-core VM.
+#
 # The confirmation trains a committed candidate preset, and l5 beside it, on fresh development seeds
 # 104-107 to 150,000 samplings under the same protocol, into runs/sample-efficiency/confirm/<preset>/:
 #
@@ -56,10 +61,14 @@ if [ "$1" = confirm ]; then
     --threads 1 --no-progress --compile-update --seeds "$part" --out "$runs/confirm/$preset" >> "$runs/confirm/$preset-$part.log" 2>&1
   exit 0
 fi
+compile=()
+[ "${COMPILE:-0}" = 1 ] && compile=(--compile-update)
 for arm in "$@"; do
   read -r -a options <<< "$(arm_options "$arm")"
   preset=l5
   [ "$arm" = authors ] && preset=authors
+  log="$runs/$arm.log"
+  [ "$seeds" = 100,101 ] || log="$runs/$arm-$seeds.log"
   OMP_NUM_THREADS=1 siac train --env LunarLanderContinuous-v3 --preset "$preset" --total-steps "$steps" --threads 1 \
-    --no-progress --seeds "$seeds" "${options[@]}" --out "$runs/$arm" >> "$runs/$arm.log" 2>&1
+    --no-progress --seeds "$seeds" "${compile[@]}" "${options[@]}" --out "$runs/$arm" >> "$log" 2>&1
 done
