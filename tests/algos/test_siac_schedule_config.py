@@ -51,6 +51,17 @@ def test_the_sac_like_candidate_is_l5_plus_the_screened_settings_and_nothing_els
     assert 'sac-like) echo "--target-entropy neg-dim --polyak 0.01 --lr 0.00073"' in screen.read_text()
 
 
+def test_the_faster_rates_candidate_is_l5_plus_the_two_rates_of_its_screen_arm():
+    """The second candidate must be what the screen arm ``eta-0.01-lr-7.3e-4`` ran: l5 with two options."""
+    candidate = preset("l5-faster-rates").validate()
+    paper = preset("l5").validate()
+    changed = {k for k in vars(paper) if getattr(candidate, k) != getattr(paper, k)}
+    assert changed == {"polyak", "lr"}
+    assert (candidate.polyak, candidate.lr, candidate.target_entropy) == (0.01, 7.3e-4, paper.target_entropy)
+    screen = Path(__file__).resolve().parents[2] / "benchmarks" / "sample_efficiency.sh"
+    assert 'eta-0.01-lr-7.3e-4) echo "--polyak 0.01 --lr 0.00073"' in screen.read_text()
+
+
 @pytest.mark.parametrize("name", ["l1", "l2", "l3", "l4", "l5", "l5-no-mixed"])
 def test_every_level_is_valid_and_l5_is_the_default(name):
     assert preset(name).validate()

@@ -247,10 +247,15 @@ PIXEL_OVERRIDES = dict(buffer_size=2**17, helper_buffer_size=2**10)
 #: in L5). It is a candidate, not the paper: l5 keeps Table III.
 _SAC_LIKE = dict(**_L5_LEVELS, target_entropy="neg-dim", polyak=0.01, lr=7.3e-4)
 
+#: The second candidate of the screen: l5-sac-like without its entropy target, so the paper's +ln dim(a)
+#: stays and only the two rates change (eta = 0.01, zeta = 7.3e-4).
+_FASTER_RATES = dict(**_L5_LEVELS, polyak=0.01, lr=7.3e-4)
+
 #: Table II, cumulative: L1 MLP internal network + adaptive objective; L2 DenseNet; L3 + mixed exploration;
 #: L4 + hard-swish; L5 + batch/iteration growth. ``l5-no-mixed`` is L5 without mixed exploration.
 #: ``authors`` is L5 with the settings of the authors' public InterSAC code (see ``_AUTHORS``);
-#: ``l5-sac-like`` is L5 with SAC-like settings (see ``_SAC_LIKE``).
+#: ``l5-sac-like`` is L5 with SAC-like settings (see ``_SAC_LIKE``), ``l5-faster-rates`` L5 with its two rates
+#: (see ``_FASTER_RATES``).
 PRESETS: dict[str, dict] = {
     "l1": dict(internal="mlp", activation="relu", batch_growth=False, mixed_exploration=False),
     "l2": dict(internal="densenet", activation="relu", batch_growth=False, mixed_exploration=False),
@@ -260,6 +265,7 @@ PRESETS: dict[str, dict] = {
     "l5-no-mixed": {**_L5_LEVELS, "mixed_exploration": False},
     "authors": _AUTHORS,
     "l5-sac-like": _SAC_LIKE,
+    "l5-faster-rates": _FASTER_RATES,
     "l5-pixels": dict(**_L5_LEVELS, **PIXEL_OVERRIDES),
 }
 DEFAULT_PRESET = "l5"
@@ -272,6 +278,7 @@ PRESET_DESCRIPTIONS = {
     "l5-no-mixed": "everything of L5 except mixed exploration",
     "authors": "L5 with the settings of the authors' public InterSAC code (ElegantRL), not the paper's Table III",
     "l5-sac-like": "L5 with target entropy -dim(a), eta = 0.01 and zeta = 7.3e-4 (a candidate, not the paper)",
+    "l5-faster-rates": "L5 with eta = 0.01 and zeta = 7.3e-4, the paper's entropy target (a candidate, not the paper)",
     "l5-pixels": "L5 for the pixel tasks: replay M = 2^17 and D_on = 1024, so that it fits 24 GiB",
 }
 
