@@ -11,7 +11,7 @@
 # SEEDS=100 and SEEDS=101 train the seeds of an arm in two processes instead (each part logs to
 # <arm>-<seeds>.log and must be resumed as the same part), and COMPILE=1 compiles the update
 # (--compile-update, float32: the eager update to rounding). One compiled seed per process and core trains
-# faster than two eager seeds batched in one: about 50 samplings/s against 2 x 18 on the 2-core VM.
+# faster than two eager seeds batched in one: about 50 samplings/s against 2 x 16 on the 2-core VM.
 #
 # The confirmation trains a committed candidate preset, and l5 beside it, on fresh development seeds
 # 104-107 to 150,000 samplings under the same protocol, into runs/sample-efficiency/confirm/<preset>/:
