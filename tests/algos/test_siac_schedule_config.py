@@ -39,27 +39,21 @@ def test_levels_are_cumulative():
         k: v for k, v in PRESETS["l5"].items() if k != "mixed_exploration"}
 
 
-def test_the_sac_like_candidate_is_l5_plus_the_screened_settings_and_nothing_else():
-    """The preset must be what the screen arm ``sac-like`` ran (l5 with three options), or the confirmation
+@pytest.mark.parametrize("name, changes, screen_arm", [
+    ("l5-sac-like", dict(target_entropy="neg-dim", polyak=0.01, lr=7.3e-4),
+     'sac-like) echo "--target-entropy neg-dim --polyak 0.01 --lr 0.00073"'),
+    ("l5-faster-rates", dict(polyak=0.01, lr=7.3e-4), 'eta-0.01-lr-7.3e-4) echo "--polyak 0.01 --lr 0.00073"'),
+])
+def test_each_candidate_is_l5_plus_the_settings_of_its_screen_arm_and_nothing_else(name, changes, screen_arm):
+    """A candidate preset must be what its screen arm ran (l5 with the arm's options), or the confirmation
     would confirm something else."""
-    candidate = preset("l5-sac-like").validate()
+    candidate = preset(name).validate()
     paper = preset("l5").validate()
     changed = {k for k in vars(paper) if getattr(candidate, k) != getattr(paper, k)}
-    assert changed == {"target_entropy", "polyak", "lr"}
-    assert (candidate.target_entropy, candidate.polyak, candidate.lr) == ("neg-dim", 0.01, 7.3e-4)
+    assert changed == set(changes)
+    assert {k: getattr(candidate, k) for k in changes} == changes
     screen = Path(__file__).resolve().parents[2] / "benchmarks" / "sample_efficiency.sh"
-    assert 'sac-like) echo "--target-entropy neg-dim --polyak 0.01 --lr 0.00073"' in screen.read_text()
-
-
-def test_the_faster_rates_candidate_is_l5_plus_the_two_rates_of_its_screen_arm():
-    """The second candidate must be what the screen arm ``eta-0.01-lr-7.3e-4`` ran: l5 with two options."""
-    candidate = preset("l5-faster-rates").validate()
-    paper = preset("l5").validate()
-    changed = {k for k in vars(paper) if getattr(candidate, k) != getattr(paper, k)}
-    assert changed == {"polyak", "lr"}
-    assert (candidate.polyak, candidate.lr, candidate.target_entropy) == (0.01, 7.3e-4, paper.target_entropy)
-    screen = Path(__file__).resolve().parents[2] / "benchmarks" / "sample_efficiency.sh"
-    assert 'eta-0.01-lr-7.3e-4) echo "--polyak 0.01 --lr 0.00073"' in screen.read_text()
+    assert screen_arm in screen.read_text()
 
 
 @pytest.mark.parametrize("name", ["l1", "l2", "l3", "l4", "l5", "l5-no-mixed"])
