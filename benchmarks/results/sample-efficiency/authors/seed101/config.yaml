@@ -1,0 +1,63 @@
+algo: siac
+keep_checkpoints: 3
+threads: 1
+progress: false
+tensorboard: false
+preset: authors
+env_id: LunarLanderContinuous-v3
+gym_id: LunarLander-v3
+make_kwargs:
+  continuous: true
+seed: 101
+device: cpu
+target_return: 200.0
+eval_every: 10000
+eval_episodes: 100
+checkpoint_every: 10000
+total_steps: 100000
+siac:
+  gamma: 0.99
+  tau: 0.005
+  lr: 0.0001
+  shared_lr_scale: 0.9
+  buffer_size: 131072
+  batch_size: 256
+  iterations: 1024
+  round_steps: 1024
+  width: 256
+  internal_layers: 2
+  polyak: 0.00390625
+  warmup_steps: 1024
+  internal: densenet
+  activation: hardswish
+  combine: add
+  layout: table-v
+  init: orthogonal
+  batch_growth: true
+  reset_each_round: false
+  reliability_override: null
+  reward_scale: 0.5
+  compile_update: true
+  kappa: 0.005
+  target_entropy: log-dim
+  initial_alpha: neg-e-log-dim
+  mixed_exploration: true
+  helper_buffer_size: 16384
+  helper_hidden_sizes:
+  - 512
+  - 512
+  - 256
+  helper_lr: 0.0002
+  helper_epochs: 10
+  helper_fit_steps: 2000
+  helper_fit_batch_size: 256
+  helper_fit_lr: 0.001
+  actor_q_source: target
+  log_std_min: -20.0
+  log_std_max: 2.0
+  critic_loss_sum: true
+  actor_skip: ttur
+  temperature_loss_scale: lambda
+  lambda_warn_threshold: 0.01
+  lambda_warn_rounds: 20
+  precision: fp32
