@@ -41,9 +41,10 @@
 # seed the comparison allows it; `- {algo: sb3-crossq, preset: zoo, name: sb3-crossq-zoo}` grows the grid
 # by it where that can be afforded. Each SIAC seed trains alone with its update compiled (the grid file
 # says why; the compiled update is about 1.4x as fast for one seed, docs/performance.md), so a piece of the
-# grid takes one to two hours of one core. Every figure above was taken with glibc's mmap threshold fixed
-# at 128 KiB, the default then; the default now only releases free pages, which takes SB3 SAC (zoo) 1/1.58
-# and SIAC 1/1.17 of the CPU time (docs/performance.md), so they are high. CrossQ (zoo) under the default,
+# grid takes one to two hours of one core (about three times as long on a Zen 1 host of the same size:
+# docs/performance.md). Every figure above was taken with glibc's mmap threshold fixed at 128 KiB, the
+# default then; the default now only releases free pages, which takes SB3 SAC (zoo) 1/1.58 and SIAC 1/1.17
+# of the CPU time (docs/performance.md), so they are high. CrossQ (zoo) under the default,
 # timed the same way (benchmarks/allocator_speed.py, commit 44145d2): 171 CPU ms per sampling, about 9.5
 # core-h per seed at 200,000, still above the 4 allowed.
 set -euo pipefail
