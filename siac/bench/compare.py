@@ -185,7 +185,7 @@ def _usage_lines(arms: dict[str, list[dict]]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--arm", nargs="+", action="append", required=True, metavar=("NAME", "RUN_DIR"),
                         help="an arm's name and its run directories (give exactly two arms)")
     parser.add_argument("--png", type=Path, default=None, help="write both arms' learning curves (mean ± std)")

@@ -70,7 +70,7 @@ def summary_table(runs: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--label", default=None, help="group label for all runs given")
     parser.add_argument("--png", type=Path, default=None, help="write a mean ± std learning-curve figure")

@@ -231,3 +231,14 @@ def test_compare_prints_small_exact_p_values_with_significant_digits(tmp_path, c
     assert "permutation p = 0.0079, one-sided (A above) 0.004." in out
     assert "5 against 5 seeds is 0.0079 two-sided, 0.004 one-sided" in out
     assert format_p(0.4) == "0.40" and format_p(0.01) == "0.01"
+
+
+@pytest.mark.parametrize("module", ["siac.bench.compare", "siac.bench.summarize"])
+def test_help_describes_the_module_in_its_whole_first_paragraph(module, capsys):
+    """``--help`` gives the module docstring's first paragraph, not its first line cut mid-sentence."""
+    imported = __import__(module, fromlist=["main"])
+    with pytest.raises(SystemExit):
+        imported.main(["--help"])
+    printed = "".join(capsys.readouterr().out.split())  # argparse rewraps, breaking lines after hyphens
+    first_paragraph = "".join(imported.__doc__.split("\n\n")[0].split())
+    assert first_paragraph.endswith(".") and first_paragraph in printed
