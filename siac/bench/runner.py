@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import TextIO
 
 from siac.bench.grid import Grid, GridRun, run_path, spec_from_json, spec_to_json
-from siac.bench.progress import ProgressDisplay, interrupted, outcome, progress_line, settled
+from siac.bench.progress import ProgressDisplay, interrupted, live_progress, outcome, progress_line, settled
 from siac.bench.store import STATUSES, STORE_NAME, Store
 from siac.bench.worker import log_path, work
 from siac.core.errors import OneLineParser, UserError
@@ -232,12 +232,12 @@ def status_text(directory: Path, stale_after_s: float = 600.0) -> str:
     stale), or one where none does: the store does not know how many benches will train the rest."""
     with Store(directory) as store:
         rows = store.rows()
-        live = len({r.group for r in rows if r.status in ("claimed", "running") and not r.stale(stale_after_s)})
-        workers = max(1, live)
-        line = progress_line(store, workers, stale_after_s).removeprefix("grid: ")
+        claimants = len({r.group for r in rows if r.status in ("claimed", "running") and not r.stale(stale_after_s)})
+        workers = max(1, claimants)
+        line = progress_line(store, workers, stale_after_s, live=live_progress).removeprefix("grid: ")
         if "ETA" in line:
             plural = "s" if workers > 1 else ""
-            line += f" at {workers} worker{plural} ({'as many as train now' if live else 'none trains now'})"
+            line += f" at {workers} worker{plural} ({'as many as train now' if claimants else 'none trains now'})"
         lines = [f"grid {directory}: {line}", ""]
     header = f"{'arm':<20} {'env':<28} {'finished':>8} {'running':>8} {'pending':>8} {'failed':>7} {'stale':>6}"
     lines.append(header)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 import threading
@@ -11,10 +12,10 @@ from siac.bench.runner import status_text
 from siac.bench.store import Store, hostname
 
 
-def _store(tmp_path, n=6, group=None, arm=lambda i: "a") -> Store:
+def _store(tmp_path, n=6, group=None, arm=lambda i: "a", spec="{}") -> Store:
     group = group or (lambda i: f"{arm(i)}/E/seed{i}")
     store = Store(tmp_path, create=True)
-    store.initialise('{"grid": 1}', [(f"{arm(i)}/E/seed{i}", arm(i), "E", i, "{}", f"runs/{i}", group(i))
+    store.initialise('{"grid": 1}', [(f"{arm(i)}/E/seed{i}", arm(i), "E", i, spec, f"runs/{i}", group(i))
                                      for i in range(n)])
     return store
 
@@ -150,6 +151,81 @@ def test_the_eta_weighs_each_arm_by_its_own_wall_times_and_a_bench_by_its_arms(t
     assert progress_line(store, 2, 600).endswith("; ETA 1h08m")
     assert progress_line(store, 1, 600, ["dear"]).endswith("; ETA 2h00m for its arms")
     assert progress_line(store, 1, 600, ["cheap"]).endswith("; done for its arms")
+    store.close()
+
+
+def _running(store, *seeds):
+    with store.transaction() as db:
+        db.execute(f"UPDATE runs SET status='running', pid=?, host=?, heartbeat=? WHERE seed IN "
+                   f"({', '.join('?' * len(seeds))})", (subprocess.os.getpid(), hostname(), time.time(), *seeds))
+
+
+def test_the_eta_takes_the_pace_of_the_running_runs_over_the_finished_ones(tmp_path):
+    from siac.bench.progress import progress_line
+
+    # one seed finished in 1 h on a faster machine; seed 1 trains here at half that pace: 500 of 1,000
+    # samplings in 1 h. It has 1 h left, and seeds 2 and 3 will take 2 h each at its pace: 5 h, not the
+    # 2 h 30 min the finished seed's hour gives
+    arm = {0: "a", 1: "a", 2: "a", 3: "a", 4: "b"}
+    store = _store(tmp_path, n=5, arm=lambda i: arm[i], spec='{"total_steps": 1000}')
+    store.finish("a/E/seed0", None, {}, 3600.0)
+    _running(store, 1)
+    live = {"a/E/seed1": (500.0, 3600.0)}
+    pace = lambda row: live.get(row.key)  # noqa: E731
+    assert progress_line(store, 1, 600, ["a"], pace).endswith("; ETA 5h00m for its arms")
+    assert progress_line(store, 1, 600, ["a"]).endswith("; ETA 3h00m for its arms")  # no pace: 3 x 1 h
+    # an arm with no group of its own finished or running takes the mean over every arm's groups, the
+    # projected 2 h of the running one included: (1 h + 2 h) / 2
+    assert progress_line(store, 1, 600, ["b"], pace).endswith("; ETA 1h30m for its arms")
+    live["a/E/seed1"] = (1000.0, 7200.0)  # at its budget, not yet finished: nothing left of it
+    assert progress_line(store, 1, 600, ["a"], pace).endswith("; ETA 4h00m for its arms")
+    store.close()
+
+
+def test_live_progress_reads_the_last_progress_row_of_the_run_directory(tmp_path):
+    from siac.bench.progress import live_progress
+    from siac.core.rundir import RunDirectory
+
+    store = _store(tmp_path / "grid", n=1, spec='{"total_steps": 1000}')
+    row = store.rows()[0]
+    assert live_progress(row) is None  # no run directory here (a Ray run elsewhere, say)
+    store.close()
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    log = RunDirectory(run_dir).progress(["env_steps", "loss", "wall_time_s"])
+    log.append({"env_steps": 100, "loss": 1.0, "wall_time_s": 12.5})
+    log.append({"env_steps": 300, "loss": None, "wall_time_s": 40.0})
+    moved = dataclasses.replace(row, run_dir=str(run_dir))
+    assert live_progress(moved) == (300.0, 40.0)
+    with open(run_dir / "progress.csv", "a") as half_written:
+        half_written.write("400,0.5,55.0,7\n")  # a row longer than the header: unreadable, so no pace
+    assert live_progress(moved) is None
+
+
+def test_the_progress_display_prints_when_the_counts_change_not_the_eta(tmp_path):
+    import io
+
+    from siac.bench.progress import ProgressDisplay
+
+    store = _store(tmp_path, n=3, spec='{"total_steps": 1000}')
+    store.finish("a/E/seed0", None, {}, 3600.0)
+    _running(store, 1)
+    pace = {"steps": 100.0}
+    reads: list[str] = []
+
+    def live(row):
+        reads.append(row.key)
+        return pace["steps"], 360.0
+
+    stream = io.StringIO()
+    display = ProgressDisplay(stream, live)
+    display.show(store, 1, 600)
+    pace["steps"] = 900.0
+    display.show(store, 1, 600)  # the same counts, read again only after LIVE_EVERY_S: not printed
+    assert stream.getvalue().count("\n") == 1 and reads == ["a/E/seed1"]
+    store.finish("a/E/seed1", None, {}, 3000.0)
+    display.show(store, 1, 600)
+    assert stream.getvalue().splitlines()[1].startswith("grid: 2/3 done, 0 running")
     store.close()
 
 
