@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import re
 import sys
 from dataclasses import dataclass
@@ -334,6 +335,17 @@ def _usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        status = _command(argv)
+        sys.stdout.flush()  # here, so that a closed pipe raises where it is caught
+        return status
+    except BrokenPipeError:
+        # The reader of the output went away (`siac bench status DIR | head -1`): end quietly, as `cat` does.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+
+
+def _command(argv: list[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {"train": train, "eval": evaluate, "envs": envs, "params": params, "bench": None, "report": None}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:

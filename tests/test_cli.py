@@ -106,3 +106,14 @@ def test_parse_seeds_refuses_nonsense(text):
 
     with pytest.raises(UserError):
         parse_seeds(text)
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    """`siac envs | head -1`: the closed pipe ends the command with 141 (as a shell reports SIGPIPE) and no
+    traceback."""
+    child = subprocess.Popen([sys.executable, "-m", "siac.cli", "envs"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE)
+    child.stdout.close()  # before the child writes: every write of its output meets a closed pipe
+    _, stderr = child.communicate(timeout=120)
+    assert child.returncode == 141, stderr.decode()
+    assert b"Traceback" not in stderr and b"BrokenPipeError" not in stderr
