@@ -33,8 +33,8 @@ from typing import TextIO
 from siac.bench.grid import Grid, GridRun, run_path, spec_from_json, spec_to_json
 from siac.bench.progress import ProgressDisplay, interrupted, live_progress, outcome, progress_line, settled
 from siac.bench.store import STATUSES, STORE_NAME, Store
-from siac.bench.worker import log_path, work
-from siac.core.errors import OneLineParser, UserError
+from siac.bench.worker import already_finished, log_path, work
+from siac.core.errors import OneLineParser, RunDirectoryError, UserError
 from siac.core.interrupt import sigterm_as_keyboard_interrupt
 from siac.core.rundir import RunDirectory, RunStatus
 
@@ -104,6 +104,7 @@ def _run(grid: Grid, directory: Path, runs: list[GridRun], workers: int | None, 
         ray_backend.check_address(address)
         with Store(directory, create=True) as store:
             record_grid(store, grid, runs, stream)
+            record_finished(store, stream)
         ray = ray_backend.connect(address)
         try:  # ray.init makes SIGTERM exit the driver at once, without giving the claims back
             with Store(directory) as store, sigterm_as_keyboard_interrupt():
@@ -114,6 +115,7 @@ def _run(grid: Grid, directory: Path, runs: list[GridRun], workers: int | None, 
             ray.shutdown()
     with Store(directory, create=True) as store:
         record_grid(store, grid, runs, stream)
+        record_finished(store, stream)
         return _drive(store, directory, workers or 1, retries + 1, stale_after_s, heartbeat_s, poll_s, stream,
                       arms)
 
@@ -137,6 +139,27 @@ def record_grid(store: Store, grid: Grid, runs: list[GridRun], stream: TextIO) -
     if recorded and added:
         print(f"grid {store.directory}: grows by {len(added)} runs ({', '.join(added)}); the runs recorded there "
               "are kept", file=stream)
+
+
+def record_finished(store: Store, stream: TextIO) -> None:
+    """Mark finished the pending runs whose run directories already hold a run finished at their budget
+    (restored from kept records, or finished before the store heard of it), so that no worker starts for
+    them and the counts and the ETA say so from the start. A directory that cannot be read is left to the
+    worker, which reports it as the run's failure."""
+    found = []
+    for row in store.rows():
+        if row.status != "pending":
+            continue
+        try:
+            summary = already_finished(spec_from_json(row.spec))
+        except RunDirectoryError:
+            continue
+        if summary is not None:
+            store.finish(row.key, None, summary, summary.get("wall_time_s"))
+            found.append(row.key)
+    if found:
+        print(f"grid {store.directory}: {len(found)} run(s) found finished in their run directories",
+              file=stream)
 
 
 def _drive(store: Store, directory: Path, workers: int, max_failures: int, stale_after_s: float,

@@ -137,6 +137,9 @@ def test_exported_finished_runs_restore_into_a_fresh_directory_without_training(
     restored = _hashes(fresh / "runs")
     assert run_grid(grid, fresh, workers=2, heartbeat_s=1, stale_after_s=20, poll_s=0.5) == 0
     assert _hashes(fresh / "runs") == restored  # reopened, not trained again
+    # the bench found them finished before starting a worker: no worker log, the counts right at once
+    assert "4 run(s) found finished in their run directories" in capsys.readouterr().err
+    assert not any((fresh / "logs").glob("*.log"))
     with Store(fresh) as store, Store(directory) as original:
         assert [(r.status, r.summary) for r in store.rows()] == [(r.status, r.summary) for r in original.rows()]
 
