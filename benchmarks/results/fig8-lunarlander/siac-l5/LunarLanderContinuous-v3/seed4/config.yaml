@@ -1,0 +1,63 @@
+algo: siac
+keep_checkpoints: 3
+threads: 1
+progress: false
+tensorboard: false
+preset: l5
+env_id: LunarLanderContinuous-v3
+gym_id: LunarLander-v3
+make_kwargs:
+  continuous: true
+seed: 4
+device: cpu
+target_return: 200.0
+eval_every: 10000
+eval_episodes: 100
+checkpoint_every: 10000
+total_steps: 200000
+siac:
+  gamma: 0.99
+  tau: 0.5
+  lr: 0.0001
+  shared_lr_scale: 0.5
+  buffer_size: 1048576
+  batch_size: 128
+  iterations: 1000
+  round_steps: 1000
+  width: 256
+  internal_layers: 2
+  polyak: 0.0005
+  warmup_steps: 1024
+  internal: densenet
+  activation: hardswish
+  combine: add
+  layout: table-v
+  init: orthogonal
+  batch_growth: true
+  reset_each_round: false
+  reliability_override: null
+  reward_scale: 1.0
+  compile_update: true
+  kappa: 0.005
+  target_entropy: log-dim
+  initial_alpha: 1.0
+  mixed_exploration: true
+  helper_buffer_size: 16384
+  helper_hidden_sizes:
+  - 512
+  - 512
+  - 256
+  helper_lr: 0.0002
+  helper_epochs: 10
+  helper_fit_steps: 2000
+  helper_fit_batch_size: 256
+  helper_fit_lr: 0.001
+  actor_q_source: online-detached
+  log_std_min: -20.0
+  log_std_max: 2.0
+  critic_loss_sum: false
+  actor_skip: never
+  temperature_loss_scale: one
+  lambda_warn_threshold: 0.01
+  lambda_warn_rounds: 20
+  precision: fp32
