@@ -233,9 +233,8 @@ def test_status_gives_the_eta_at_as_many_workers_as_hold_live_claims(tmp_path):
     store = _store(tmp_path, n=6)
     store.finish("a/E/seed0", None, {}, 3600.0)
     assert "; ETA 5h00m at 1 worker (none trains now)" in status_text(tmp_path)
-    with store.transaction() as db:  # two live claims and one stale: two workers train now
-        db.execute("UPDATE runs SET status='running', pid=?, host=?, heartbeat=? WHERE seed IN (1, 2)",
-                   (subprocess.os.getpid(), hostname(), time.time()))
+    _running(store, 1, 2)  # two live claims and one stale: two workers train now
+    with store.transaction() as db:
         db.execute("UPDATE runs SET status='running', pid=1, host='elsewhere', heartbeat=? WHERE seed=3",
                    (time.time() - 10_000,))
     # five runs left at the one finished run's hour, on two workers
